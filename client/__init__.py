@@ -1,0 +1,1 @@
+"""marionet client: the on-disk database cache, local synthesis of every avatar."""

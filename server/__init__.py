@@ -1,0 +1,1 @@
+"""marionet world server: imports protocol and motion_db, never synthesizes poses."""
