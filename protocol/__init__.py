@@ -1,0 +1,142 @@
+"""marionet wire protocol: pydantic models, msgpack codec, sans-I/O session state machines.
+
+Imports nothing else of marionet, and never asyncio or websockets: the database is
+opaque bytes, the sockets belong to the I/O layer.  Byte-level layout of every
+message: ``docs/PROTOCOL.md``.
+
+Typical server use: per connection a :class:`ServerSession`; each tick, one
+:func:`encode_tick` whose bytes go to every LIVE connection.  Typical client use:
+a :class:`ClientSession` fed with every received payload.
+"""
+
+from __future__ import annotations
+
+from .codec import (
+    decode_client,
+    decode_server,
+    encode,
+    encode_record,
+    encode_tick,
+    pack_tick,
+    time_to_wire,
+    unwrap_time,
+)
+from .errors import (
+    DecodeError,
+    IntegrityError,
+    ProtocolError,
+    SizeLimitExceeded,
+    StateError,
+    ValidationFailed,
+    VersionMismatch,
+)
+from .events import (
+    AvatarLeft,
+    BadMessage,
+    ClientEvent,
+    ClientReady,
+    DatabaseCached,
+    DatabaseProgress,
+    DatabaseReceived,
+    ErrorReceived,
+    Event,
+    HelloReceived,
+    PongReceived,
+    ServerEvent,
+    SessionClosed,
+    SnapshotReceived,
+    SpecReceived,
+    TickReceived,
+    WelcomeReceived,
+)
+from .limits import (
+    MAX_CLIENT_FRAME,
+    MAX_FRAME,
+    MAX_PARAMS,
+    MAX_TEXT_BYTES,
+    PROTOCOL_VERSION,
+    ws_frame_overhead,
+)
+from .messages import (
+    ERROR_CODES,
+    ClientMessage,
+    DbChunk,
+    DbDone,
+    Error,
+    ErrorCode,
+    Hello,
+    Leave,
+    Ping,
+    Placement,
+    Pong,
+    Ready,
+    ServerMessage,
+    Snapshot,
+    Spec,
+    SpecUpdate,
+    TickBatch,
+    Welcome,
+)
+from .session import ClientSession, ServerSession, State
+
+__all__ = [
+    "ERROR_CODES",
+    "MAX_CLIENT_FRAME",
+    "MAX_FRAME",
+    "MAX_PARAMS",
+    "MAX_TEXT_BYTES",
+    "PROTOCOL_VERSION",
+    "AvatarLeft",
+    "BadMessage",
+    "ClientEvent",
+    "ClientMessage",
+    "ClientReady",
+    "ClientSession",
+    "DatabaseCached",
+    "DatabaseProgress",
+    "DatabaseReceived",
+    "DbChunk",
+    "DbDone",
+    "DecodeError",
+    "Error",
+    "ErrorCode",
+    "ErrorReceived",
+    "Event",
+    "Hello",
+    "HelloReceived",
+    "IntegrityError",
+    "Leave",
+    "Ping",
+    "Placement",
+    "Pong",
+    "PongReceived",
+    "ProtocolError",
+    "Ready",
+    "ServerEvent",
+    "ServerMessage",
+    "ServerSession",
+    "SessionClosed",
+    "SizeLimitExceeded",
+    "Snapshot",
+    "SnapshotReceived",
+    "Spec",
+    "SpecReceived",
+    "SpecUpdate",
+    "State",
+    "StateError",
+    "TickBatch",
+    "TickReceived",
+    "ValidationFailed",
+    "VersionMismatch",
+    "Welcome",
+    "WelcomeReceived",
+    "decode_client",
+    "decode_server",
+    "encode",
+    "encode_record",
+    "encode_tick",
+    "pack_tick",
+    "time_to_wire",
+    "unwrap_time",
+    "ws_frame_overhead",
+]

@@ -1,0 +1,472 @@
+"""Bytes <-> messages: msgpack maps for control messages, packed structs for hot ones.
+
+Every WebSocket message carries exactly one msgpack value (layout byte by byte in
+``docs/PROTOCOL.md``):
+
+* a **map** (first byte ``0x80..0x8f``, ``0xde``, ``0xdf``) tagged by ``"t"``: a
+  control message;
+* a **bin** (first byte ``0xc4..0xc6``) whose bytes are a little-endian struct that
+  starts with a kind byte: ``0x01`` SpecUpdate (client -> server), ``0x02`` TickBatch
+  (server -> client).
+
+Decoding treats the input as hostile: the frame size is checked first, msgpack runs
+with tight container limits and no ext types, duplicate keys are refused, and every
+value is validated by the models.  Every failure is a :class:`~protocol.errors.DecodeError`
+(or subclass) whose ``field`` names the culprit.
+
+A tick is encoded once with :func:`encode_tick` and the same bytes go to every client.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import msgpack  # type: ignore[import-untyped]
+from pydantic import TypeAdapter, ValidationError
+
+from .errors import DecodeError, ProtocolError, SizeLimitExceeded, ValidationFailed, VersionMismatch
+from .limits import (
+    MAX_ARRAY_LEN,
+    MAX_CLIENT_FRAME,
+    MAX_FRAME,
+    MAX_MAP_LEN,
+    MAX_PARAMS,
+    MAX_STR_BYTES,
+    PROTOCOL_VERSION,
+    TIME_WRAP_S,
+)
+from .messages import (
+    ClientControl,
+    ClientMessage,
+    DbChunk,
+    DbDone,
+    Error,
+    Hello,
+    Leave,
+    Ping,
+    Pong,
+    Ready,
+    ServerControl,
+    ServerMessage,
+    Snapshot,
+    Spec,
+    SpecUpdate,
+    TickBatch,
+    Welcome,
+    _Control,
+    _SpecFields,
+)
+
+__all__ = [
+    "FLAG_PARAM_COUNT",
+    "FLAG_PLACEMENT",
+    "FLAG_TEXT",
+    "FLAG_VELOCITY",
+    "KIND_SPEC_UPDATE",
+    "KIND_TICK",
+    "decode_client",
+    "decode_server",
+    "encode",
+    "encode_record",
+    "encode_tick",
+    "pack_tick",
+    "time_to_wire",
+    "unwrap_time",
+]
+
+KIND_SPEC_UPDATE = 0x01
+KIND_TICK = 0x02
+
+#: Low nibble of a record's flags byte: number of float16 params (0..8).
+FLAG_PARAM_COUNT = 0x0F
+FLAG_PLACEMENT = 0x10
+FLAG_VELOCITY = 0x20
+FLAG_TEXT = 0x40
+_FLAG_RESERVED = 0x80
+
+_TAU = 2.0 * math.pi
+_WRAP_MS = 1 << 32
+
+# Record heads: (lead, flags, motion, t0 ms); the lead is the avatar id in tick
+# and snapshot records, the kind byte in a SpecUpdate.
+_RECORD_HEAD = struct.Struct("<HBBI")
+_UPDATE_HEAD = struct.Struct("<BBBI")
+_TICK_HEAD = struct.Struct("<BI")
+# x (int24 mm) | z (int24 mm) << 24 | heading (u16) << 48, one little-endian u64.
+_PLACEMENT = struct.Struct("<Q")
+_VELOCITY = struct.Struct("<hh")
+_PARAMS = tuple(struct.Struct(f"<{n}e") for n in range(MAX_PARAMS + 1))
+
+_CLIENT_TAGS: dict[str, type[_Control]] = {
+    "hello": Hello,
+    "ready": Ready,
+    "ping": Ping,
+    "error": Error,
+}
+_SERVER_TAGS: dict[str, type[_Control]] = {
+    "welcome": Welcome,
+    "db_chunk": DbChunk,
+    "db_done": DbDone,
+    "error": Error,
+    "pong": Pong,
+    "leave": Leave,
+    "snapshot": Snapshot,
+}
+_CLIENT_ADAPTER: TypeAdapter[Any] = TypeAdapter(ClientControl)
+_SERVER_ADAPTER: TypeAdapter[Any] = TypeAdapter(ServerControl)
+
+# Short, stable wording for the pydantic error types a peer is most likely to hit.
+_ERROR_WORDS = {
+    "finite_number": "not finite",
+    "missing": "missing",
+    "extra_forbidden": "unknown field",
+}
+
+
+# --------------------------------------------------------------------------- time
+
+
+def time_to_wire(seconds: float) -> int:
+    """Server time in seconds -> u32 milliseconds as sent in hot messages (wraps)."""
+    return round(seconds * 1000.0) % _WRAP_MS
+
+
+def unwrap_time(wire_seconds: float, reference: float) -> float:
+    """The time congruent to ``wire_seconds`` modulo 2^32 ms that is nearest ``reference``.
+
+    Hot messages carry times modulo about 49.7 days; a peer that runs longer
+    recovers the full time from its own estimate of server time.
+    """
+    turns = round((reference - wire_seconds) / TIME_WRAP_S)
+    return wire_seconds + turns * TIME_WRAP_S
+
+
+# ------------------------------------------------------------------------- encode
+
+
+def _bin(payload: bytes) -> bytes:
+    # A msgpack bin header (big-endian length, as msgpack wants) around the struct.
+    n = len(payload)
+    if n < 0x100:
+        return bytes((0xC4, n)) + payload
+    if n < 0x10000:
+        return b"\xc5" + n.to_bytes(2, "big") + payload
+    return b"\xc6" + n.to_bytes(4, "big") + payload
+
+
+def _pack_spec(head: struct.Struct, lead: int, spec: _SpecFields) -> bytes:
+    params = spec.params
+    flags = len(params)
+    tail = [_PARAMS[flags].pack(*params)]
+    placement = spec.placement
+    if placement is not None:
+        flags |= FLAG_PLACEMENT
+        x = round(placement.x * 1000.0) & 0xFFFFFF
+        z = round(placement.z * 1000.0) & 0xFFFFFF
+        heading = round(placement.heading / _TAU * 65536.0) % 65536
+        tail.append(_PLACEMENT.pack(x | z << 24 | heading << 48))
+        vx = round(placement.vx * 100.0)
+        vz = round(placement.vz * 100.0)
+        if vx or vz:  # dead reckoning is rare; a standing avatar pays nothing
+            flags |= FLAG_VELOCITY
+            tail.append(_VELOCITY.pack(vx, vz))
+    if spec.text is not None:
+        flags |= FLAG_TEXT
+        raw = spec.text.encode("utf-8")
+        tail.append(bytes((len(raw),)) + raw)
+    return head.pack(lead, flags, spec.motion, time_to_wire(spec.t0)) + b"".join(tail)
+
+
+def encode_record(spec: Spec) -> bytes:
+    """One tick/snapshot record for ``spec`` (to cache and pass to :func:`pack_tick`)."""
+    return _pack_spec(_RECORD_HEAD, spec.avatar, spec)
+
+
+def pack_tick(server_time: float, records: Iterable[bytes]) -> bytes:
+    """A TickBatch frame from records already made by :func:`encode_record`."""
+    body = _TICK_HEAD.pack(KIND_TICK, time_to_wire(server_time)) + b"".join(records)
+    frame = _bin(body)
+    if len(frame) > MAX_FRAME:
+        raise SizeLimitExceeded(
+            f"tick of {len(frame)} bytes exceeds MAX_FRAME ({MAX_FRAME}); split it", "specs"
+        )
+    return frame
+
+
+def encode_tick(server_time: float, specs: Sequence[Spec]) -> bytes:
+    """Encode one TickBatch, once, for every recipient.
+
+    ``server_time``: seconds; ``specs``: validated specs, one per avatar (a
+    ``placement``/``text`` of ``None`` is sent as "unchanged").  Packs with
+    ``struct`` only; about a microsecond per record.
+    """
+    if len({spec.avatar for spec in specs}) != len(specs):
+        raise ValueError("Expected each avatar at most once in `specs`")
+    return pack_tick(server_time, [_pack_spec(_RECORD_HEAD, s.avatar, s) for s in specs])
+
+
+def _encode_map(msg: _Control) -> bytes:
+    out: dict[str, Any] = {"t": msg.type}  # type: ignore[attr-defined]
+    for name, key in msg.KEYS.items():
+        out[key] = getattr(msg, name)
+    if isinstance(msg, Snapshot):
+        out["s"] = b"".join(encode_record(spec) for spec in msg.specs)
+    packed: bytes = msgpack.packb(out, use_bin_type=True)
+    return packed
+
+
+def encode(msg: ClientMessage | ServerMessage) -> bytes:
+    """Encode any message to the bytes of one WebSocket binary message.
+
+    Raises :class:`SizeLimitExceeded` if the result exceeds the frame limit of
+    its direction (e.g. a snapshot too large for one frame: send several).
+    """
+    if isinstance(msg, SpecUpdate):
+        return _bin(_pack_spec(_UPDATE_HEAD, KIND_SPEC_UPDATE, msg))
+    if isinstance(msg, TickBatch):
+        return encode_tick(msg.server_time, msg.specs)
+    data = _encode_map(msg)
+    limit = MAX_CLIENT_FRAME if isinstance(msg, Hello | Ready | Ping) else MAX_FRAME
+    if len(data) > limit:
+        raise SizeLimitExceeded(f"{len(data)} bytes exceeds the frame limit {limit}")
+    return data
+
+
+# ------------------------------------------------------------------------- decode
+
+
+def _path(loc: Iterable[int | str]) -> str:
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else part)
+    return out
+
+
+def _failed(exc: ValidationError, prefix: str = "", skip: int = 0) -> ValidationFailed:
+    """The first pydantic error as a ValidationFailed naming the field."""
+    err = exc.errors()[0]
+    path = _path(err["loc"][skip:])
+    message = _ERROR_WORDS.get(err["type"], str(err["msg"]).removeprefix("Value error, "))
+    if not path and ": " in message:  # model-level checks say "field: why"
+        path, message = message.split(": ", 1)
+    joined = f"{prefix}.{path}" if prefix and path and not path.startswith("[") else prefix + path
+    return ValidationFailed(message, joined)
+
+
+def _read_spec(buf: bytes, pos: int, flags: int, prefix: str) -> tuple[dict[str, Any], int]:
+    """Parse the part of a record after its head; returns model input and new offset."""
+    if flags & _FLAG_RESERVED:
+        raise DecodeError("reserved bit 7 is set", prefix + "flags")
+    n = flags & FLAG_PARAM_COUNT
+    if n > MAX_PARAMS:
+        raise ValidationFailed(f"{n} values, at most {MAX_PARAMS}", prefix + "params")
+    end = len(buf)
+    if pos + 2 * n > end:
+        raise DecodeError("truncated", prefix + "params")
+    out: dict[str, Any] = {"params": _PARAMS[n].unpack_from(buf, pos)}
+    pos += 2 * n
+    if flags & FLAG_PLACEMENT:
+        if pos + 8 > end:
+            raise DecodeError("truncated", prefix + "placement")
+        (packed,) = _PLACEMENT.unpack_from(buf, pos)
+        pos += 8
+        x, z = packed & 0xFFFFFF, (packed >> 24) & 0xFFFFFF
+        place = {
+            "x": (x - (x >> 23 << 24)) / 1000.0,  # sign-extend int24
+            "z": (z - (z >> 23 << 24)) / 1000.0,
+            "heading": (packed >> 48) * (_TAU / 65536.0),
+        }
+        if flags & FLAG_VELOCITY:
+            if pos + 4 > end:
+                raise DecodeError("truncated", prefix + "placement.vx")
+            vx, vz = _VELOCITY.unpack_from(buf, pos)
+            pos += 4
+            place["vx"], place["vz"] = vx / 100.0, vz / 100.0
+        out["placement"] = place
+    elif flags & FLAG_VELOCITY:
+        raise DecodeError("velocity flag without placement", prefix + "flags")
+    if flags & FLAG_TEXT:
+        if pos + 1 > end or pos + 1 + buf[pos] > end:
+            raise DecodeError("truncated", prefix + "text")
+        length = buf[pos]
+        try:
+            out["text"] = buf[pos + 1 : pos + 1 + length].decode("utf-8")
+        except UnicodeDecodeError:
+            raise ValidationFailed("not valid UTF-8", prefix + "text") from None
+        pos += 1 + length
+    return out, pos
+
+
+def _read_records(buf: bytes, pos: int, prefix: str) -> list[dict[str, Any]]:
+    records: list[dict[str, Any]] = []
+    while pos < len(buf):
+        where = f"{prefix}[{len(records)}]."
+        if pos + _RECORD_HEAD.size > len(buf):
+            raise DecodeError("truncated record", where.rstrip("."))
+        avatar, flags, motion, t0 = _RECORD_HEAD.unpack_from(buf, pos)
+        fields, pos = _read_spec(buf, pos + _RECORD_HEAD.size, flags, where)
+        fields.update(avatar=avatar, motion=motion, t0=t0 / 1000.0)
+        records.append(fields)
+    return records
+
+
+def _hot_payload(data: bytes) -> bytes:
+    head = data[0]
+    size = {0xC4: 1, 0xC5: 2, 0xC6: 4}[head]
+    if len(data) < 1 + size:
+        raise DecodeError("truncated bin header")
+    length = int.from_bytes(data[1 : 1 + size], "big")
+    if len(data) != 1 + size + length:
+        raise DecodeError(f"bin says {length} bytes, frame holds {len(data) - 1 - size}")
+    if length == 0:
+        raise DecodeError("empty hot message", "kind")
+    return data[1 + size :]
+
+
+def _decode_update(buf: bytes) -> SpecUpdate:
+    if buf[0] != KIND_SPEC_UPDATE:
+        raise DecodeError(f"unknown hot message kind 0x{buf[0]:02x} from a client", "kind")
+    if len(buf) < _UPDATE_HEAD.size:
+        raise DecodeError("truncated", "t0")
+    _, flags, motion, t0 = _UPDATE_HEAD.unpack_from(buf)
+    fields, pos = _read_spec(buf, _UPDATE_HEAD.size, flags, "")
+    if pos != len(buf):
+        raise DecodeError(f"{len(buf) - pos} trailing bytes", "text")
+    try:
+        return SpecUpdate.model_validate({**fields, "motion": motion, "t0": t0 / 1000.0})
+    except ValidationError as exc:
+        raise _failed(exc) from None
+
+
+def _decode_tick(buf: bytes) -> TickBatch:
+    if buf[0] != KIND_TICK:
+        raise DecodeError(f"unknown hot message kind 0x{buf[0]:02x} from a server", "kind")
+    if len(buf) < _TICK_HEAD.size:
+        raise DecodeError("truncated", "server_time")
+    _, server_ms = _TICK_HEAD.unpack_from(buf)
+    specs = _read_records(buf, _TICK_HEAD.size, "specs")
+    try:
+        return TickBatch.model_validate({"server_time": server_ms / 1000.0, "specs": specs})
+    except ValidationError as exc:
+        raise _failed(exc) from None
+
+
+def _pairs(pairs: list[tuple[Any, Any]]) -> dict[Any, Any]:
+    out = dict(pairs)
+    if len(out) != len(pairs):
+        keys = [k for k, _ in pairs]
+        dup = next(k for k in keys if keys.count(k) > 1)
+        raise DecodeError("duplicate key", str(dup))
+    return out
+
+
+def _refuse_ext(code: int, data: bytes) -> Any:
+    raise DecodeError(f"msgpack ext type {code} is not allowed")
+
+
+def _unpack_map(data: bytes, max_bin: int) -> dict[Any, Any]:
+    try:
+        value = msgpack.unpackb(
+            data,
+            raw=False,
+            use_list=False,
+            strict_map_key=True,
+            object_pairs_hook=_pairs,
+            ext_hook=_refuse_ext,
+            timestamp=0,
+            max_bin_len=max_bin,
+            max_str_len=MAX_STR_BYTES,
+            max_array_len=MAX_ARRAY_LEN,
+            max_map_len=MAX_MAP_LEN,
+            max_ext_len=0,
+        )
+    except ProtocolError:
+        raise
+    except ValueError as exc:
+        if "exceeds max_" in str(exc):
+            raise SizeLimitExceeded(f"msgpack: {exc}") from None
+        raise DecodeError(f"not valid msgpack: {exc}") from None
+    except (msgpack.UnpackException, TypeError, OverflowError, RecursionError) as exc:
+        # msgpack raises assorted types on garbage; none of them may escape.
+        raise DecodeError(f"not valid msgpack: {type(exc).__name__}: {exc}") from None
+    if not isinstance(value, dict):
+        raise DecodeError(f"expected a map, got {type(value).__name__}")
+    return value
+
+
+def _decode_control(
+    data: bytes,
+    tags: dict[str, type[_Control]],
+    adapter: TypeAdapter[Any],
+    max_bin: int,
+    direction: str,
+) -> Any:
+    raw = _unpack_map(data, max_bin)
+    tag = raw.pop("t", None)
+    if not isinstance(tag, str):
+        raise DecodeError("missing or not a string", "type")
+    model = tags.get(tag)
+    if model is None:
+        raise ValidationFailed(f"{tag!r} is not a {direction} message", "type")
+    version = raw.get("v") if "version" in model.KEYS else None
+    # Check the version before the rest: a newer peer's other fields may differ.
+    if isinstance(version, int) and not isinstance(version, bool) and version != PROTOCOL_VERSION:
+        raise VersionMismatch(
+            f"peer speaks protocol version {version}, this side speaks {PROTOCOL_VERSION}",
+            peer=version,
+        )
+    names = {key: name for name, key in model.KEYS.items()}
+    fields: dict[str, Any] = {"type": tag}
+    for key, value in raw.items():
+        if key not in names:
+            raise ValidationFailed(f"unknown key {key!r} in {tag!r}", str(key))
+        fields[names[key]] = value
+    if model is Snapshot:
+        blob = fields.get("specs", b"")
+        if not isinstance(blob, bytes):
+            raise ValidationFailed("expected bin", "specs")
+        fields["specs"] = _read_records(blob, 0, "specs")
+    try:
+        return adapter.validate_python(fields)
+    except ValidationError as exc:
+        raise _failed(exc, skip=1) from None  # loc starts with the union tag
+
+
+def _check_frame(data: bytes, limit: int) -> None:
+    if not isinstance(data, bytes | bytearray | memoryview):
+        raise DecodeError(f"expected bytes, got {type(data).__name__}")
+    if len(data) > limit:
+        raise SizeLimitExceeded(f"frame of {len(data)} bytes exceeds {limit}")
+    if not data:
+        raise DecodeError("empty frame")
+
+
+def _is_bin(first: int) -> bool:
+    return first in (0xC4, 0xC5, 0xC6)
+
+
+def decode_client(data: bytes) -> ClientMessage:
+    """Decode one client -> server WebSocket message (untrusted, <= MAX_CLIENT_FRAME)."""
+    _check_frame(data, MAX_CLIENT_FRAME)
+    data = bytes(data)
+    if _is_bin(data[0]):
+        return _decode_update(_hot_payload(data))
+    result: ClientMessage = _decode_control(
+        data, _CLIENT_TAGS, _CLIENT_ADAPTER, MAX_CLIENT_FRAME, "client -> server"
+    )
+    return result
+
+
+def decode_server(data: bytes) -> ServerMessage:
+    """Decode one server -> client WebSocket message (untrusted, <= MAX_FRAME)."""
+    _check_frame(data, MAX_FRAME)
+    data = bytes(data)
+    if _is_bin(data[0]):
+        return _decode_tick(_hot_payload(data))
+    result: ServerMessage = _decode_control(
+        data, _SERVER_TAGS, _SERVER_ADAPTER, MAX_FRAME, "server -> client"
+    )
+    return result
