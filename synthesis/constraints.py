@@ -1,0 +1,116 @@
+"""Limb-length enforcement: restore the skeleton's limb lengths after interpolation.
+
+In the hybrid pose every segment origin is interpolated on its own, so the implied limb
+between a segment's origin and its parent's origin (upper arm, forearm, thigh) can come out
+too short or too long. The paper's fix, shown on the lower arm, moves the *distal* origin
+along the line to its parent's origin until the limb has its skeleton length again.
+
+Hierarchy (our reading of the paper): segments are rigid, so when a distal origin moves,
+everything attached below it moves with it. We therefore keep every limb's *direction* as
+interpolated and change only its length, from the root down: the correction of segment i
+is a translation applied to its whole subtree, and a child's own correction is computed
+after its parent's. Equivalently ``p'_i = p'_parent + L_i * unit(p_i - p_parent)``. The
+alternative (re-aiming each child at its parent's corrected origin) would swing the
+forearm's direction whenever the upper arm is fixed, which the paper does not describe.
+Orientations are left unchanged.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import quaternion as quat
+from .pose import Pose
+from .skeleton import Skeleton
+
+__all__ = ["enforce_limb_lengths", "limb_length_error", "limb_lengths"]
+
+# A limb shorter than this (metres) has no usable direction; the rest direction (the
+# skeleton offset rotated by the parent's orientation) is used instead.
+_COLLAPSED = 1e-9
+
+
+def _check(skeleton: Skeleton, pose: Pose) -> None:
+    if not isinstance(skeleton, Skeleton):
+        raise TypeError(f"Expected `skeleton` to be a Skeleton, got {type(skeleton).__name__}")
+    if not isinstance(pose, Pose):
+        raise TypeError(f"Expected `pose` to be a Pose, got {type(pose).__name__}")
+    if pose.segments != skeleton.size:
+        raise ValueError(f"Expected `pose` to have shape (..., {skeleton.size}, 3) for this "
+                         f"skeleton, got {pose.positions.shape}")
+
+
+def _depth_levels(parents: NDArray[np.intp]) -> list[NDArray[np.intp]]:
+    """Segment indices grouped by depth (root excluded), shallowest first."""
+    depth = np.zeros(parents.shape[0], dtype=np.intp)
+    for i in range(1, parents.shape[0]):  # parents[i] < i, so one pass suffices
+        depth[i] = depth[parents[i]] + 1
+    return [np.flatnonzero(depth == d) for d in range(1, int(depth.max(initial=0)) + 1)]
+
+
+def limb_lengths(skeleton: Skeleton, pose: Pose) -> NDArray[np.float64]:
+    """Distances (..., S) metres between each segment origin and its parent's (root: 0)."""
+    _check(skeleton, pose)
+    pos = pose.positions.astype(np.float64)
+    par = np.maximum(skeleton.parents, 0)
+    out: NDArray[np.float64] = np.linalg.norm(pos - pos[..., par, :], axis=-1)
+    out[..., 0] = 0.0
+    return out
+
+
+def limb_length_error(skeleton: Skeleton, pose: Pose) -> NDArray[np.float64]:
+    """Absolute limb-length errors (..., S) metres against ``skeleton.lengths`` (root: 0)."""
+    return np.abs(limb_lengths(skeleton, pose) - skeleton.lengths)
+
+
+def enforce_limb_lengths(skeleton: Skeleton, pose: Pose,
+                         segments: Sequence[int] | None = None) -> Pose:
+    """Move distal origins along their limbs back to the skeleton's lengths.
+
+    skeleton: the figure (S segments); its ``lengths`` are the targets.
+    pose: Pose (..., S, ...), positions metres, model space; any leading batch shape.
+    segments: which limbs to correct (their distal segment indices); default all of them.
+        Uncorrected limbs keep their interpolated vector, so they still follow their parent.
+    Returns a new Pose: the root origin and all orientations unchanged, every corrected limb
+    exactly ``skeleton.lengths[i]`` long, each subtree translated with its limb's correction.
+    A collapsed limb (zero length) takes the rest direction, the skeleton offset rotated by
+    the parent's orientation, so no NaN appears. Computed in float64, returned in the input
+    dtype; an already-correct pose is returned unchanged up to rounding.
+    """
+    _check(skeleton, pose)
+    s = skeleton.size
+    mask = np.ones(s, dtype=bool)
+    if segments is not None:
+        idx = np.asarray(list(segments), dtype=np.intp)
+        if idx.ndim != 1 or np.any((idx < 0) | (idx >= s)):
+            raise ValueError(f"Expected `segments` to be indices in 0..{s - 1}, got {segments}")
+        mask[:] = False
+        mask[idx] = True
+    mask[0] = False
+    dtype = pose.positions.dtype if pose.positions.dtype.kind == "f" else np.dtype(np.float64)
+    if s == 1 or not mask.any():
+        return Pose(pose.positions.copy(), pose.orientations.copy())
+
+    pos = pose.positions.astype(np.float64)
+    par = skeleton.parents.copy()
+    par[0] = 0
+    vec = pos - pos[..., par, :]                          # (..., S, 3) interpolated limbs
+    length = np.linalg.norm(vec, axis=-1, keepdims=True)  # (..., S, 1)
+    rest = quat.rotate(pose.orientations.astype(np.float64)[..., par, :],
+                       np.broadcast_to(skeleton.offsets, vec.shape))
+    rest_len = np.linalg.norm(rest, axis=-1, keepdims=True)
+    collapsed = length < _COLLAPSED
+    direction = np.where(collapsed, rest / np.where(rest_len > 0, rest_len, 1.0),
+                         vec / np.where(collapsed, 1.0, length))
+    target = skeleton.lengths[:, None] * direction
+    # Correction of each limb alone; zero where not corrected (so identity stays identity).
+    fix = np.where(mask[:, None], target - vec, 0.0)
+    fix[..., 0, :] = 0.0
+    # Accumulate down the tree: a segment moves by its own fix plus all its ancestors'.
+    shift = fix.copy()
+    for level in _depth_levels(skeleton.parents):
+        shift[..., level, :] += shift[..., skeleton.parents[level], :]
+    return Pose((pos + shift).astype(dtype), pose.orientations.copy())
