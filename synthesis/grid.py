@@ -52,8 +52,10 @@ class Axis:
                 f"Axis {self.name!r}: count must be an integer >= {minimum}, got {self.count}")
         if self.periodic:
             object.__setattr__(self, "interpolation", "cubic")
-        if self.interpolation == "cubic" and not self.periodic and self.count < 2:
-            raise ValueError(f"Axis {self.name!r}: cubic needs at least 2 nodes")
+        if self.interpolation not in ("linear", "cubic"):
+            raise ValueError(
+                f"Axis {self.name!r}: interpolation must be 'linear' or 'cubic', "
+                f"got {self.interpolation!r}")
         if self.edge not in ("clamp", "extrapolate", "error"):
             raise ValueError(f"Axis {self.name!r}: unknown edge policy {self.edge!r}")
 

@@ -22,7 +22,7 @@ MotionKind = Literal["pose", "cyclic", "segmented"]
 
 
 def _frozen(a: ArrayLike, dtype: type) -> NDArray[np.floating]:
-    arr = np.ascontiguousarray(a, dtype=dtype)
+    arr: NDArray[np.floating] = np.ascontiguousarray(a, dtype=dtype)
     arr.setflags(write=False)
     return arr
 

@@ -179,4 +179,5 @@ class PathBatch:
         span = t1 - t0
         u = np.where(span > 0, (t - t0) / np.where(span > 0, span, 1.0), 0.0)
         p0 = self.points[rows, i]
-        return p0 + u[:, None] * (self.points[rows, i + 1] - p0)
+        out: F64 = p0 + u[:, None] * (self.points[rows, i + 1] - p0)
+        return out

@@ -45,7 +45,7 @@ class Pose:
 
     def __getitem__(self, index: object) -> Pose:
         """Index the leading (batch or time) dimensions."""
-        return Pose(self.positions[index], self.orientations[index])  # type: ignore[index]
+        return Pose(self.positions[index], self.orientations[index])  # type: ignore[call-overload]
 
     def astype(self, dtype: type) -> Pose:
         """The same pose in another float dtype."""

@@ -67,14 +67,15 @@ def as_quat(quat: ArrayLike, name: str = "quat") -> Array:
 
 def identity(shape: tuple[int, ...] = (), dtype: type = np.float64) -> Array:
     """Identity quaternions of shape ``shape + (4,)``."""
-    q = np.zeros(shape + (4,), dtype=dtype)
+    q: Array = np.zeros(shape + (4,), dtype=dtype)
     q[..., 3] = 1.0
     return q
 
 
 def normalize(q: Array) -> Array:
     """Unit quaternions ``(..., 4)``."""
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    out: Array = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return out
 
 
 def conjugate(q: Array) -> Array:
@@ -178,9 +179,18 @@ def from_matrix(m: Array) -> Array:
 
 
 def from_axis_angle(axis: Array, angle: Array) -> Array:
-    """Quaternions ``(..., 4)`` rotating by ``angle (...)`` radians about unit ``axis (..., 3)``."""
-    half = 0.5 * np.asarray(angle)[..., None]
-    return np.concatenate((axis * np.sin(half), np.cos(half)), axis=-1)
+    """Quaternions ``(..., 4)`` rotating by ``angle (...)`` radians about unit ``axis (..., 3)``.
+
+    ``axis`` and ``angle`` broadcast against each other. The dtype follows ``axis`` and ``angle`` (a Python float angle keeps float32 axes float32).
+    """
+    axis = np.asarray(axis)
+    # Python scalars stay "weak" in result_type (NEP 50); arrays promote as usual.
+    weak = angle if isinstance(angle, (int, float)) else np.asarray(angle)
+    dtype = np.result_type(axis, weak, np.float32)
+    half = 0.5 * np.asarray(angle, dtype=dtype)[..., None]
+    xyz = axis.astype(dtype) * np.sin(half)
+    w = np.broadcast_to(np.cos(half), xyz.shape[:-1] + (1,))
+    return np.concatenate((xyz, w), axis=-1)
 
 
 def from_rotvec(rotvec: Array) -> Array:
@@ -197,15 +207,34 @@ def as_rotvec(q: Array) -> Array:
 def log(q: Array) -> Array:
     """Logarithm of unit quaternions: the vector ``axis * theta / 2``, ``(..., 3)``.
 
-    ``exp(log(q)) == q``. Exact near identity: ``atan2(|v|, w) / |v|`` tends to ``1 / w``.
+    ``exp(log(q)) == q`` for every unit ``q``, including ``w < 0`` (half-angles in
+    ``[0, pi]``). Exact near identity: ``atan2(|v|, w) / |v|`` tends to ``1 / w``. Near
+    ``-identity`` the half-angle tends to ``pi`` and the axis ``v / |v|`` stays accurate; at
+    exactly ``(0, 0, 0, -1)`` the axis is undefined and x is chosen.
     """
     v = q[..., :3]
     w = q[..., 3]
     n = np.linalg.norm(v, axis=-1)
     half = np.arctan2(n, w)
-    small = n < _SMALL_ANGLE
-    scale = np.where(small, 1.0 / np.where(small, w, 1.0), half / np.where(small, 1.0, n))
-    return v * scale[..., None]
+    # The 1/w limit only holds near +identity; near -identity half -> pi, not 0.
+    small = (n < _SMALL_ANGLE) & (w > 0)
+    # (v / |v|) * half rather than v * (half / |v|): the latter overflows for subnormal |v|.
+    axis = v / np.where(n > 0, n, 1.0)[..., None]
+    # Below sqrt(finfo.tiny) (1.5e-154 float64, 1.1e-19 float32) |v|^2 is subnormal.
+    tiny = (n < 1e3 * np.sqrt(np.finfo(q.dtype).tiny)) & (w < 0)
+    if np.any(tiny):
+        # There v / |v| (the axis, which matters near -identity) loses its digits; scaling v
+        # by its largest component first keeps them.
+        big = np.max(np.abs(v), axis=-1, keepdims=True)
+        scaled = v / np.where(big > 0, big, 1.0)
+        norm = np.linalg.norm(scaled, axis=-1, keepdims=True)
+        axis = np.where(tiny[..., None], scaled / np.where(norm > 0, norm, 1.0), axis)
+    out = np.where(small[..., None], v / np.where(small, w, 1.0)[..., None],
+                   axis * half[..., None])
+    minus_one = (np.all(v == 0, axis=-1) & (w < 0))[..., None]
+    if np.any(minus_one):
+        out = np.where(minus_one, np.array([np.pi, 0.0, 0.0], dtype=out.dtype), out)
+    return out
 
 
 def exp(v: Array) -> Array:
@@ -268,8 +297,7 @@ def slerp(q0: Array, q1: Array, u: Array) -> Array:
     safe = np.where(small, 1.0, sin_theta)
     w0 = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / safe)
     w1 = np.where(small, u, np.sin(u * theta) / safe)
-    out = w0 * q0 + w1 * q1
-    out = normalize(out)
+    out = normalize(w0 * q0 + w1 * q1)
     # Exact endpoints regardless of rounding in the weights.
     out = np.where(u == 0, q0, out)
     return np.where(u == 1, q1, out)

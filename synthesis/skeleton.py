@@ -79,7 +79,7 @@ class Skeleton:
     @property
     def lengths(self) -> NDArray[np.float64]:
         """(S,) metres: rest distance of each segment's origin from its parent's (0 for root)."""
-        lengths = np.linalg.norm(self.offsets, axis=-1)
+        lengths: NDArray[np.float64] = np.linalg.norm(self.offsets, axis=-1)
         lengths[0] = 0.0
         return lengths
 
