@@ -106,4 +106,5 @@ class Skeleton:
                 and np.array_equal(self.offsets, other.offsets))
 
     def __hash__(self) -> int:
-        return hash((self.names, self.parents.tobytes(), self.offsets.tobytes()))
+        # + 0.0 turns -0.0 into 0.0, so equal skeletons (== compares values) hash equal.
+        return hash((self.names, self.parents.tobytes(), (self.offsets + 0.0).tobytes()))
