@@ -10,21 +10,41 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import quaternion
+from .blend import synthesize_pose
+from .constraints import enforce_limb_lengths
+from .frame import FrameSampler, place, synthesize_frame
 from .grid import Axis, Grid
+from .kinematics import euler_to_quat, forward, inverse, quat_to_euler
 from .motion import MotionKind, MotionType
 from .pose import Pose
 from .skeleton import Skeleton
+from .solve import SolveResult, solve_params
+from .timing import SegmentedMotion, interpolate_motions, resample
 
 __all__ = [
     "Axis",
+    "FrameSampler",
     "Grid",
     "MotionKind",
     "MotionType",
     "Pose",
+    "SegmentedMotion",
     "Skeleton",
+    "SolveResult",
+    "enforce_limb_lengths",
+    "euler_to_quat",
+    "forward",
+    "interpolate_motions",
+    "inverse",
     "lerp",
+    "place",
+    "quat_to_euler",
     "quaternion",
+    "resample",
     "slerp",
+    "solve_params",
+    "synthesize_frame",
+    "synthesize_pose",
 ]
 
 
