@@ -1,0 +1,294 @@
+"""The ``motion-db`` command: build, inspect and try motion databases, import BVH clips.
+
+Subcommands::
+
+    motion-db build CONFIG -o FILE              TOML config -> database archive
+    motion-db inspect FILE [--json]             motion types, axes, sizes, durations, SHA-256
+    motion-db synth FILE MOTION --params a,b [--fps F] [--duration S] (--bvh OUT | --json)
+    motion-db import-bvh FILE [--scale S] [--frames A:B] (--json | --bvh OUT)
+    motion-db demo -o FILE                      the procedural demo database
+    motion-db accuracy FILE [--json]            the accuracy report of a database
+
+Errors (bad arguments, unreadable or invalid files) print one line on stderr and exit 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import importlib
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+import numpy as np
+from numpy.typing import NDArray
+
+from synthesis.blend import corner_weights, window_indices
+from synthesis.frame import synthesize_frame
+from synthesis.motion import MotionType
+from synthesis.pose import Pose
+from synthesis.skeleton import Skeleton
+
+from . import archive, bvh
+from .config import ConfigError, parse_frames
+from .database import Database
+from .errors import MotionDbError
+from .raw import RawClip, from_pose
+
+__all__ = ["CliError", "main", "motion_duration", "skeleton_template"]
+
+_MAX_FRAMES = 100_000
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise CliError(f"{self.prog}: {message}")
+
+
+def motion_duration(motion: MotionType, params: NDArray[np.float64]) -> float:
+    """Seconds of one cycle (cyclic) or of all segments (segmented) at ``params (p,)``;
+    0 for a pose. Durations are blended with the synthesis weights."""
+    if motion.kind == "pose":
+        return 0.0
+    idx, u = window_indices(motion.grid, params[None])
+    w = corner_weights(motion.grid, u)                                     # (1, W)
+    k = motion.durations.shape[-1]
+    d = np.einsum("nw,nwk->nk", w, motion.durations.reshape(-1, k)[idx].astype(np.float64))
+    return float(d.sum())
+
+
+def skeleton_template(skeleton: Skeleton, scale: float = 1.0) -> RawClip:
+    """A BVH joint tree for ``skeleton``: the root with 6 channels, ZYX rotations elsewhere,
+    leaves named ``*_end`` as End Sites; OFFSETs in file units (metres / ``scale``)."""
+    s = skeleton.size
+    has_child = np.zeros(s, dtype=bool)
+    has_child[skeleton.parents[1:]] = True
+    end = tuple(bool(not has_child[i] and i > 0 and skeleton.names[i].endswith("_end"))
+                for i in range(s))
+    rot = ("Zrotation", "Yrotation", "Xrotation")
+    channels = tuple(() if end[i] else
+                     (("Xposition", "Yposition", "Zposition") + rot if i == 0 else rot)
+                     for i in range(s))
+    width = sum(len(c) for c in channels)
+    return RawClip(skeleton.names, skeleton.parents, skeleton.offsets / scale, channels,
+                   1.0 / 30.0, np.zeros((0, width)), end)
+
+
+def _read(path: str) -> bytes:
+    try:
+        return Path(path).read_bytes()
+    except OSError as e:
+        raise CliError(f"cannot read {path}: {e.strerror}") from None
+
+
+def _load_db(path: str) -> tuple[Database, bytes]:
+    data = _read(path)
+    return archive.loads(data), data
+
+
+def _floats(text: str, what: str) -> NDArray[np.float64]:
+    try:
+        values = np.array([float(x) for x in text.split(",")], dtype=np.float64)
+    except ValueError:
+        raise CliError(f"{what}: expected comma-separated numbers, got {text!r}") from None
+    if not np.all(np.isfinite(values)):
+        raise CliError(f"{what}: expected finite numbers, got {text!r}")
+    return values
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (np.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return v
+
+
+def _emit(obj: Any) -> None:
+    sys.stdout.write(json.dumps(obj, allow_nan=False) + "\n")
+
+
+# ----------------------------------------------------------------------------- commands
+
+
+def _cmd_build(args: argparse.Namespace) -> None:
+    from .build import Progress, build
+    from .config import load_config
+    config = load_config(args.config)
+    bar = Progress(sum(len(m.clips) for m in config.motions) + 1, enabled=not args.quiet)
+    db, report = build(config, bar)
+    digest = archive.save(args.output, db)
+    for name, examples in report.motions.items():
+        sys.stderr.write(f"{name}: residual max {report.position_max[name] * 1000:.1f} mm, "
+                         f"{np.degrees(report.orientation_max[name]):.2f} deg\n")
+        for e in examples:
+            sys.stderr.write(f"  {Path(e.clip).name}: params {', '.join(f'{v:.3f}' for v in e.params)}"
+                             f"  duration {e.duration:.3f} s  speed {e.speed:.3f} m/s  "
+                             f"slope {e.slope:.2f} deg  residual {e.residual * 1000:.1f} mm\n")
+    print(f"{args.output}: {len(db.motions)} motion types, sha256 {digest.hex()}")
+
+
+def _cmd_inspect(args: argparse.Namespace) -> None:
+    db, data = _load_db(args.file)
+    info = {"file": args.file, "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest(),
+            "metadata": dict(db.metadata), "segments": db.skeleton.size,
+            "motions": db.catalogue()}
+    for entry, m in zip(info["motions"], db.motions):
+        entry["grid"] = list(m.grid.shape)
+        entry["floats"] = int(m.positions.size + m.orientations.size)
+    if args.json:
+        _emit(info)
+        return
+    print(f"{args.file}: {len(data)} bytes, sha256 {info['sha256']}")
+    if db.metadata.get("title"):
+        print(f"title: {db.metadata['title']}")
+    print(f"skeleton: {db.skeleton.size} segments")
+    for e in info["motions"]:
+        axes = ", ".join(f"{a['name']} [{a['lo']:g}, {a['hi']:g}] {a['unit']} x{a['count']}"
+                         + (" periodic" if a["periodic"] else "") for a in e["params"])
+        durs = "; ".join(f"{lo:.3f}-{hi:.3f} s" for lo, hi in e["durations"])
+        print(f"  [{e['index']}] {e['name']} ({e['kind']}): {axes}; T = {e['samples']}"
+              + (f"; durations {durs}" if durs else ""))
+
+
+def _cmd_synth(args: argparse.Namespace) -> None:
+    db, _ = _load_db(args.file)
+    try:
+        index = db.index(args.motion)
+    except KeyError:
+        raise CliError(f"no motion type {args.motion!r}; motion types: {list(db.names)}"
+                       ) from None
+    m = db.motions[index]
+    params = _floats(args.params, "--params")
+    if params.shape != (m.params,):
+        raise CliError(f"--params: {m.name!r} takes {m.params} values "
+                       f"({', '.join(m.grid.names)}), got {params.size}")
+    fps = args.fps
+    duration = motion_duration(m, params) if args.duration is None else args.duration
+    n = 1 if m.kind == "pose" else int(np.floor(duration * fps + 1e-9)) + 1
+    if n > _MAX_FRAMES:
+        raise CliError(f"--duration: {n} frames is more than {_MAX_FRAMES}")
+    times = np.arange(n) / fps
+    pose = synthesize_frame(db.motions, np.full(n, index), np.broadcast_to(params, (n, m.params)),
+                            times, mode="exact")
+    if args.json:
+        _emit({"motion": m.name, "params": params.tolist(), "fps": fps, "frames": n,
+               "duration": duration, "joints": list(db.skeleton.names),
+               "positions": np.asarray(pose.positions, dtype=np.float64).round(6).tolist()})
+        return
+    scale = float(db.metadata.get("scale", "1.0"))
+    template = skeleton_template(db.skeleton, scale)
+    clip = from_pose(db.skeleton, Pose(pose.positions.astype(np.float64),
+                                       pose.orientations.astype(np.float64)),
+                     template, frame_time=1.0 / fps, scale=scale)
+    bvh.save(args.bvh, clip)
+    print(f"{args.bvh}: {n} frames of {m.name!r} at {fps:g} fps ({duration:.3f} s)")
+
+
+def _cmd_import(args: argparse.Namespace) -> None:
+    clip = bvh.parse(_read(args.file))
+    frames = parse_frames(args.frames, "--frames") if args.frames is not None else None
+    if args.json:
+        _emit(bvh.clip_summary_json(clip, args.scale, frames))
+        return
+    part = clip if frames is None else clip.frames(frames.start, frames.stop)
+    skeleton, pose = part.to_pose(args.scale)
+    out = from_pose(skeleton, pose, part, scale=args.scale)
+    bvh.save(args.bvh, out)
+    print(f"{args.bvh}: {out.frame_count} frames, {out.size} joints")
+
+
+def _lazy(module: str, what: str) -> Any:
+    try:
+        return importlib.import_module(f"motion_db.{module}")
+    except ModuleNotFoundError as e:
+        if e.name == f"motion_db.{module}":
+            raise CliError(f"{what} is not available in this build "
+                           f"(module motion_db.{module} is missing)") from None
+        raise
+
+
+def _cmd_demo(args: argparse.Namespace) -> None:
+    db = _lazy("demo", "the demo database").demo_database()
+    digest = archive.save(args.output, db)
+    print(f"{args.output}: {len(db.motions)} motion types, sha256 {digest.hex()}")
+
+
+def _cmd_accuracy(args: argparse.Namespace) -> None:
+    module = _lazy("accuracy", "the accuracy report")
+    db, _ = _load_db(args.file)
+    result = module.report(db)
+    if args.json:
+        _emit(result)
+    elif isinstance(result, str):
+        print(result)
+    else:
+        print(json.dumps(result, indent=2, allow_nan=False))
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="motion-db", description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    b = sub.add_parser("build", help="build a database from a TOML config of BVH clips")
+    b.add_argument("config")
+    b.add_argument("-o", "--output", required=True)
+    b.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    b.set_defaults(run=_cmd_build)
+    i = sub.add_parser("inspect", help="describe a database archive")
+    i.add_argument("file")
+    i.add_argument("--json", action="store_true")
+    i.set_defaults(run=_cmd_inspect)
+    s = sub.add_parser("synth", help="synthesize a pose or motion from a database")
+    s.add_argument("file")
+    s.add_argument("motion")
+    s.add_argument("--params", required=True, help="comma-separated, one per axis")
+    s.add_argument("--fps", type=_positive, default=30.0)
+    s.add_argument("--duration", type=_positive, default=None,
+                   help="seconds (default: one cycle, or the whole segmented motion)")
+    out = s.add_mutually_exclusive_group(required=True)
+    out.add_argument("--bvh", metavar="OUT")
+    out.add_argument("--json", action="store_true")
+    s.set_defaults(run=_cmd_synth)
+    m = sub.add_parser("import-bvh", help="read a BVH clip through the hybrid representation")
+    m.add_argument("file")
+    m.add_argument("--scale", type=_positive, default=1.0, help="metres per file unit")
+    m.add_argument("--frames", default=None, help='0-based "A:B", B excluded')
+    out = m.add_mutually_exclusive_group(required=True)
+    out.add_argument("--json", action="store_true")
+    out.add_argument("--bvh", metavar="OUT")
+    m.set_defaults(run=_cmd_import)
+    d = sub.add_parser("demo", help="write the procedural demo database")
+    d.add_argument("-o", "--output", required=True)
+    d.set_defaults(run=_cmd_demo)
+    a = sub.add_parser("accuracy", help="accuracy report of a database")
+    a.add_argument("file")
+    a.add_argument("--json", action="store_true")
+    a.set_defaults(run=_cmd_accuracy)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit code (0, or 2 on any user or data error)."""
+    try:
+        args = _parser().parse_args(argv)
+        args.run(args)
+    except (CliError, MotionDbError, ConfigError) as e:
+        sys.stderr.write(f"motion-db: error: {e}\n")
+        return 2
+    except (ValueError, KeyError, OSError) as e:
+        sys.stderr.write(f"motion-db: error: {e}\n")
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,223 @@
+"""Real walking clips -> clean gait cycles and the parameters the data itself shows.
+
+The paper reads a walk's parameters from the captured data where it can. For a hybrid Pose
+sequence of a real walk (``positions (F, S, 3)`` metres, model space) this module
+
+1. finds the gait events: the moments the *lead foot* (the first effector, e.g. the left
+   foot) is farthest ahead of the root along the direction of travel, i.e. its heel strike.
+   The period is estimated first from that signal (:func:`motion_db.align.detect_cycle`)
+   so only one maximum per cycle is kept. Every example is cut at the same event, so all
+   examples of a motion type start in the same phase and can be blended sample by sample;
+2. picks the cycle nearest the middle of the search window (the steady part: on the slope
+   itself for slope clips) that leaves room for the loop's cross-fade before it;
+3. moves the whole clip to a canonical placement: walking along +Z, root at x = z = 0 at
+   the cycle's start, the support foot's ground lowered onto the clip's floor;
+4. closes the cycle into a seamless loop (:func:`motion_db.align.close_cycle`) and measures
+   the per-cycle displacement, the speed (horizontal travel / duration, m/s) and the slope
+   (degrees, the root's rise over its horizontal travel in one cycle).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from synthesis import quaternion as quat
+from synthesis.pose import Pose
+
+from .align import AlignError, close_cycle, detect_cycle, wrap_velocity_jump
+
+__all__ = [
+    "EXTRACTORS",
+    "CycleCut",
+    "Extractor",
+    "WalkCycle",
+    "canonical_placement",
+    "cut_cycle",
+    "find_cycle",
+]
+
+F64 = NDArray[np.float64]
+Extractor = Literal["speed", "slope"]
+EXTRACTORS: tuple[str, ...] = ("speed", "slope")
+
+# Gait periods searched, seconds: from a sprint to a very slow stroll.
+_MIN_PERIOD = 0.5
+_MAX_PERIOD = 2.5
+
+
+@dataclass(frozen=True)
+class CycleCut:
+    """Where one gait cycle lies in a clip.
+
+    start: seconds, the lead foot's heel strike that opens the cycle.
+    period: seconds, to the next heel strike of the same foot.
+    events: (E,) seconds, every heel strike found in the search window.
+    direction: (2,) unit (x, z) horizontal direction of travel over the cycle, model space.
+    """
+
+    start: float
+    period: float
+    events: F64
+    direction: F64
+
+
+@dataclass(frozen=True, eq=False)
+class WalkCycle:
+    """One closed, canonically placed gait cycle of a real clip.
+
+    pose: Pose (n, S, 3) / (n, S, 4), metres, model space, sample i at phase i / n; walking
+        along +Z, root at x = z = 0 at sample 0.
+    duration: seconds, the period D.
+    displacement: (3,) metres travelled per cycle (Y kept for slope walks).
+    speed: m/s, horizontal travel per cycle / D.
+    slope: degrees, atan of the root's rise over its horizontal travel in the cycle.
+    start: seconds into the clip where the cycle was cut.
+    wrap_jump, within_jump: m/s, the loop seam's velocity jump vs. the largest elsewhere
+        (:func:`motion_db.align.wrap_velocity_jump`).
+    """
+
+    pose: Pose
+    duration: float
+    displacement: F64
+    speed: float
+    slope: float
+    start: float
+    wrap_jump: float
+    within_jump: float
+
+    def extract(self, what: str) -> float:
+        """The parameter ``what`` ("speed" m/s or "slope" degrees) read from the cycle."""
+        if what == "speed":
+            return self.speed
+        if what == "slope":
+            return self.slope
+        raise ValueError(f"Unknown extractor {what!r}; expected one of {EXTRACTORS}")
+
+
+def _interp_rows(times: F64, values: NDArray[np.floating], at: float) -> F64:
+    """values (F, C) linearly interpolated at one time -> (C,)."""
+    return np.array([np.interp(at, times, values[:, c]) for c in range(values.shape[1])])
+
+
+def _local_maxima(times: F64, signal: F64, min_gap: float) -> F64:
+    """Times of local maxima of ``signal`` (parabola-refined), at least ``min_gap`` apart.
+
+    The highest maxima win when two are closer than ``min_gap`` (one event per cycle).
+    """
+    x = signal
+    inner = np.flatnonzero((x[1:-1] > x[:-2]) & (x[1:-1] >= x[2:])) + 1
+    if inner.size == 0:
+        return np.zeros(0)
+    keep: list[int] = []
+    for i in inner[np.argsort(-x[inner], kind="stable")]:
+        if all(abs(times[i] - times[j]) >= min_gap for j in keep):
+            keep.append(int(i))
+    idx = np.sort(np.array(keep, dtype=np.intp))
+    a, c, e = x[idx - 1], x[idx], x[idx + 1]
+    den = a - 2.0 * c + e
+    shift = np.where(den < 0, 0.5 * (a - e) / np.where(den < 0, den, -1.0), 0.0)
+    dt = np.diff(times)
+    out: F64 = times[idx] + shift * np.where(shift >= 0, dt[np.minimum(idx, dt.size - 1)],
+                                         dt[idx - 1])
+    return out
+
+
+def find_cycle(times: ArrayLike, positions: ArrayLike, foot: int, *, root: int = 0,
+               window: tuple[float, float] | None = None, fade: float = 0.25) -> CycleCut:
+    """Find one clean gait cycle of a walk.
+
+    times: (F,) rising seconds; positions: (F, S, 3) metres, model space.
+    foot: the lead foot's segment (its heel strike opens the cycle); root: the pelvis.
+    window: (t0, t1) seconds searched (default: the whole clip), the steady part.
+    fade: fraction of a period that must precede the cycle inside the window (the loop's
+        cross-fade reads it, :func:`motion_db.align.close_cycle`).
+    Raises AlignError when the window holds no full cycle.
+    """
+    t = np.asarray(times, dtype=np.float64)
+    p = np.asarray(positions, dtype=np.float64)
+    lo, hi = (float(t[0]), float(t[-1])) if window is None else window
+    inside = (t >= lo) & (t <= hi)
+    tw, pw = t[inside], p[inside]
+    if tw.size < 8:
+        raise AlignError(f"The window [{lo:.3g}, {hi:.3g}] s holds {tw.size} frames, too few")
+    travel = pw[-1, root, [0, 2]] - pw[0, root, [0, 2]]
+    norm = float(np.linalg.norm(travel))
+    if norm < 0.2:
+        raise AlignError(f"The root travels only {norm:.3g} m in [{lo:.3g}, {hi:.3g}] s: "
+                         "no walk to cut a cycle from")
+    d = travel / norm
+    ahead = (pw[:, foot, [0, 2]] - pw[:, root, [0, 2]]) @ d
+    period = detect_cycle(tw, ahead, min_period=_MIN_PERIOD,
+                          max_period=min(_MAX_PERIOD, (tw[-1] - tw[0]) / 1.2))
+    events = _local_maxima(tw, ahead, 0.6 * period)
+    gaps = np.diff(events)
+    # A pair of consecutive events one period apart (within 25 %) is a clean cycle.
+    ok = np.flatnonzero((np.abs(gaps - period) <= 0.25 * period)
+                        & (events[:-1] - fade * gaps >= tw[0]))
+    if ok.size == 0:
+        raise AlignError(f"No full gait cycle (period ~{period:.3g} s) with {fade:g} of a "
+                         f"period before it inside [{lo:.3g}, {hi:.3g}] s")
+    middle = 0.5 * (tw[0] + tw[-1])
+    k = int(ok[np.argmin(np.abs(0.5 * (events[ok] + events[ok + 1]) - middle))])
+    start, stop = float(events[k]), float(events[k + 1])
+    a = _interp_rows(t, p[:, root], start)
+    b = _interp_rows(t, p[:, root], stop)
+    h = (b - a)[[0, 2]]
+    return CycleCut(start, stop - start, events, h / max(float(np.linalg.norm(h)), 1e-12))
+
+
+def canonical_placement(times: ArrayLike, pose: Pose, cut: CycleCut, feet: tuple[int, ...],
+                        *, root: int = 0) -> Pose:
+    """Move a clip so its cycle walks along +Z from the origin, on the clip's floor.
+
+    pose: (F, S, ...) metres, model space. The clip is turned about +Y so that
+    ``cut.direction`` becomes +Z, shifted so the root is at x = z = 0 at ``cut.start``, and
+    lowered by the height of the support foot at ``cut.start`` above the clip's floor (the
+    5th percentile of the lowest foot over the clip), so a cycle on a slope starts on the
+    ground. Returns a new Pose (float64).
+    """
+    t = np.asarray(times, dtype=np.float64)
+    pos = np.asarray(pose.positions, dtype=np.float64)
+    ori = np.asarray(pose.orientations, dtype=np.float64)
+    theta = -np.arctan2(cut.direction[0], cut.direction[1])
+    turn = np.array([0.0, np.sin(theta / 2), 0.0, np.cos(theta / 2)])
+    low = pos[:, list(feet), 1].min(axis=1)
+    floor = float(np.percentile(low, 5.0))
+    raise_ = float(np.interp(cut.start, t, low)) - floor
+    origin = _interp_rows(t, pos[:, root], cut.start)
+    c, s = np.cos(theta), np.sin(theta)
+    x, z = pos[..., 0] - origin[0], pos[..., 2] - origin[2]
+    out = np.stack((c * x + s * z, pos[..., 1] - raise_, -s * x + c * z), axis=-1)
+    return Pose(out, quat.multiply(np.broadcast_to(turn, ori.shape), ori))
+
+
+def cut_cycle(times: ArrayLike, pose: Pose, n: int, feet: tuple[int, ...], *,
+              root: int = 0, cut: CycleCut | None = None,
+              window: tuple[float, float] | None = None, vertical: bool = False,
+              blend: float = 0.25) -> WalkCycle:
+    """One closed, canonically placed gait cycle of a walk and its measured parameters.
+
+    times: (F,) seconds; pose: (F, S, ...) metres, model space, the whole clip (the floor
+    is read from all of it). n: samples in the loop. feet: foot segments, the first the
+    lead foot. cut: a cycle from :func:`find_cycle` (found here in ``window`` if None).
+    vertical: keep the Y of the displacement (slope walks climb every cycle).
+    blend: fraction of the period cross-faded at the seam.
+    """
+    t = np.asarray(times, dtype=np.float64)
+    if cut is None:
+        cut = find_cycle(t, pose.positions, feet[0], root=root, window=window, fade=blend)
+    placed = canonical_placement(t, pose, cut, feet, root=root)
+    loop, period, disp = close_cycle(t, placed, cut.period, n, start=cut.start, blend=blend,
+                                     root=root, vertical=vertical)
+    # The slope is read from the root's rise over the cycle, whether or not the loop keeps it.
+    a = _interp_rows(t, placed.positions[:, root], cut.start)
+    b = _interp_rows(t, placed.positions[:, root], cut.start + cut.period)
+    horizontal = float(np.hypot(*(b - a)[[0, 2]]))
+    slope = float(np.degrees(np.arctan2(b[1] - a[1], horizontal)))
+    wrap, within = wrap_velocity_jump(loop.positions, disp, period)
+    return WalkCycle(loop, float(period), np.asarray(disp, dtype=np.float64),
+                     horizontal / period, slope, cut.start, wrap, within)

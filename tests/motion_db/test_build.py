@@ -1,0 +1,163 @@
+"""The builder on the real CMU walks (skipped without the clips) and its refusals."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from motion_db import archive
+from motion_db.build import BuildError, BuildReport, build
+from motion_db.cli import motion_duration
+from motion_db.config import ConfigError, parse_config
+from motion_db.database import Database
+from synthesis.frame import synthesize_frame
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIG = REPO / "configs" / "cmu_walk.toml"
+
+# MANIFEST.md figures: root speeds of the walks, mean grades of the slope walks.
+SPEEDS = {"07_04": 0.9, "08_11": 1.2, "07_01": 1.4, "07_12": 1.9}
+SLOPES = {"74_01": 0.0, "74_15": 7.0, "74_16": 10.0, "74_17": 10.0, "74_18": 14.0}
+
+
+@pytest.fixture(scope="module")
+def walk(mocap_dir: Path) -> tuple[Database, BuildReport]:
+    return build(parse_config(CONFIG.read_text(), CONFIG.parent))
+
+
+def _by_stem(report: BuildReport, motion: str) -> dict[str, object]:
+    return {Path(e.clip).stem: e for e in report.motions[motion]}
+
+
+def test_extracted_speeds_match_the_manifest(walk: tuple[Database, BuildReport]) -> None:
+    examples = _by_stem(walk[1], "walk")
+    for stem, speed in SPEEDS.items():
+        got = examples[stem].params[0]  # type: ignore[attr-defined]
+        assert abs(got - speed) <= 0.15 * speed, (stem, got)
+
+
+def test_extracted_slopes_are_ordered_and_close(walk: tuple[Database, BuildReport]) -> None:
+    examples = _by_stem(walk[1], "slope_walk")
+    got = {k: e.params[0] for k, e in examples.items()}  # type: ignore[attr-defined]
+    assert got["74_01"] < got["74_15"] < min(got["74_16"], got["74_17"])
+    assert max(got["74_16"], got["74_17"]) < got["74_18"]
+    for stem, slope in SLOPES.items():
+        # The manifest gives the mean grade; the cycles are cut on the steeper slope itself.
+        assert -1.0 <= got[stem] - slope <= 3.0, (stem, got[stem])
+
+
+def test_loops_are_seamless(walk: tuple[Database, BuildReport]) -> None:
+    for examples in walk[1].motions.values():
+        for e in examples:
+            assert e.wrap_jump < 1.5 * e.within_jump, e
+            assert e.wrap_jump < 1.5, e  # m/s: no pop at the seam
+
+
+def test_synthesis_at_an_example_gives_its_duration(walk: tuple[Database, BuildReport]) -> None:
+    db, report = walk
+    for index, motion in enumerate(db.motions):
+        for e in report.motions[motion.name]:
+            params = np.array(e.params)
+            duration = motion_duration(motion, params)
+            assert duration == pytest.approx(e.duration, rel=0.05), (e.clip, duration)
+            # One cycle later the pose is the first one moved by the per-cycle travel.
+            times = np.array([0.0, 0.5 * duration, duration])
+            pose = synthesize_frame(db.motions, np.full(3, index), np.tile(params, (3, 1)),
+                                    times, mode="exact")
+            travel = pose.positions[2] - pose.positions[0]
+            assert np.allclose(travel, travel[0], atol=2e-3)
+            assert np.linalg.norm(travel[0, [0, 2]]) > 0.5  # walked forward, not in place
+            assert travel[0, 2] > 0  # canonical heading: along +Z
+            assert not np.allclose(pose.positions[1] - pose.positions[0], travel[0], atol=0.05)
+
+
+def test_database_round_trips_through_the_archive(walk: tuple[Database, BuildReport]) -> None:
+    db = walk[0]
+    back = archive.loads(archive.dumps(db))
+    assert back.names == ("walk", "slope_walk")
+    assert back.motion("walk").grid.names == ("speed",)
+    assert back.motion("slope_walk").durations.shape == (12, 1)
+    # Slope walks climb every cycle; level walks stay at their height.
+    assert np.all(np.diff(back.motion("slope_walk").displacement[:, 1]) > -0.02)
+    assert np.all(back.motion("walk").displacement[:, 1] == 0)
+
+
+def test_a_node_without_surrounding_data_is_refused(mocap_dir: Path) -> None:
+    text = CONFIG.read_text().replace("lo = 0.95", "lo = 0.35")
+    text = text[:text.index("# --- walk on a variable slope")]
+    with pytest.raises(BuildError, match=r"No example data surrounds grid node \(speed\[0\]"):
+        build(parse_config(text, CONFIG.parent))
+
+
+# --------------------------------------------------------------------------- config errors
+
+_MINIMAL = """
+[database]
+skeleton = "a.bvh"
+[[motion]]
+name = "walk"
+kind = "cyclic"
+effectors = ["LeftFoot"]
+[[motion.axis]]
+name = "speed"
+lo = 1.0
+hi = 2.0
+count = 3
+[[motion.clip]]
+path = "b.bvh"
+frames = "1:"
+extract = "speed"
+"""
+
+
+@pytest.mark.parametrize(("old", "new", "key"), [
+    ('frames = "1:"', 'frames = "one"', "motion[0].clip[0].frames"),
+    ('kind = "cyclic"', 'kind = "loop"', "motion[0].kind"),
+    ('extract = "speed"', 'extract = "height"', "motion[0].clip[0].extract"),
+    ('extract = "speed"', 'params = [1, 2]', "motion[0].clip[0].params"),
+    ("count = 3", "count = 1", "motion[0].axis[0]"),
+    ("count = 3", 'count = "3"', "motion[0].axis[0].count"),
+    ('skeleton = "a.bvh"', 'skeleton = "a.bvh"\nfps = -5', "database.fps"),
+    ('skeleton = "a.bvh"', 'skeleton = "a.bvh"\ncolour = 1', "database.colour"),
+    ('skeleton = "a.bvh"', "", "database.skeleton"),
+    ('effectors = ["LeftFoot"]', "", "motion[0].effectors"),
+])
+def test_a_config_error_names_the_key(old: str, new: str, key: str) -> None:
+    text = _MINIMAL.replace(old, new)
+    assert text != _MINIMAL
+    with pytest.raises(ConfigError) as info:
+        parse_config(text, "/tmp")
+    assert str(info.value).startswith(key + ":"), str(info.value)
+    assert info.value.key == key
+
+
+def test_the_minimal_config_parses_and_expands_mocap(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("MARIONET_MOCAP_DIR", "/data/mocap")
+    config = parse_config(_MINIMAL.replace('"b.bvh"', '"${MOCAP}/cmu/b.bvh"'), "/tmp/cfg")
+    assert config.skeleton == Path("/tmp/cfg/a.bvh")
+    assert config.motions[0].clips[0].path == Path("/data/mocap/cmu/b.bvh")
+    assert config.motions[0].clips[0].frames == slice(1, None)
+    assert config.fps == 60.0
+
+
+def test_invalid_toml_is_one_clear_error() -> None:
+    with pytest.raises(ConfigError, match=re.escape("invalid TOML")):
+        parse_config("[database\n", "/tmp")
+
+
+def test_segmented_examples_keep_their_segment_durations(tmp_path: Path) -> None:
+    from tests.motion_db.test_cli import _BVH, _CONFIG  # the small arm clip, 20 fps
+
+    (tmp_path / "arm.bvh").write_text(_BVH)
+    text = (_CONFIG.replace('kind = "pose"', 'kind = "segmented"')
+            .replace('frames = "0:1"', 'frames = "0:5"\nboundaries = [0, 2, 4]')
+            .replace('frames = "4:5"', 'frames = "0:5"\nboundaries = [0, 1, 4]'))
+    db, _ = build(parse_config(text, tmp_path))
+    m = db.motion("lift")
+    assert m.kind == "segmented" and m.boundaries[0] == 0 and len(m.boundaries) == 3
+    # Node 0 is the first clip (2 + 2 frames), node 2 the second (1 + 3 frames) at 0.05 s.
+    assert np.allclose(m.durations[0], [0.1, 0.1]) and np.allclose(m.durations[2], [0.05, 0.15])
+    assert np.allclose(m.durations[1], [0.075, 0.125])
