@@ -1,0 +1,94 @@
+"""``avatar-server``: serve one world from a motion database file (or the built-in demo).
+
+Prints the listening URL (``ws://HOST:PORT``) alone on one stdout line once bound,
+so scripts can read it; status lines go to stderr.  Ctrl-C or SIGTERM closes every
+connection with 1001 and exits 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import importlib
+import signal
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from .app import WorldServer
+from .config import ServerConfig
+from .errors import ConfigError
+
+__all__ = ["build_parser", "load_database", "main", "run"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``avatar-server``."""
+    defaults = ServerConfig()
+    parser = argparse.ArgumentParser(
+        prog="avatar-server",
+        description="marionet world server: ships the motion database once, then relays "
+        "motion specs at a fixed tick rate.",
+    )
+    parser.add_argument("--db", type=Path, default=None,
+                        help="motion database archive (default: the built-in demo database)")
+    parser.add_argument("--host", default=defaults.host, help="address to listen on")
+    parser.add_argument("--port", type=int, default=defaults.port,
+                        help="port to listen on (0 picks a free one)")
+    parser.add_argument("--tick-hz", type=float, default=defaults.tick_hz,
+                        help="ticks per second")
+    parser.add_argument("--status-interval", type=float, default=defaults.status_interval,
+                        metavar="S", help="seconds between status lines on stderr (0: none)")
+    parser.add_argument("--max-clients", type=int, default=defaults.max_clients, metavar="N",
+                        help="most simultaneous connections")
+    return parser
+
+
+def load_database(path: Path | None) -> bytes:
+    """The archive bytes at ``path``, or the built-in demo database when ``path`` is None."""
+    if path is not None:
+        return path.read_bytes()
+    try:
+        demo = importlib.import_module("motion_db.demo")
+    except ModuleNotFoundError as exc:
+        if exc.name != "motion_db.demo":
+            raise
+        raise ConfigError("no built-in demo database in this install; pass --db FILE") from None
+    data: bytes = demo.demo_database_bytes()
+    return data
+
+
+async def run(config: ServerConfig, database: bytes) -> None:
+    """Serve until SIGINT or SIGTERM, then close cleanly."""
+    server = WorldServer(config, database)
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    try:
+        await server.start()
+        print(server.url, flush=True)
+        print(f"avatar-server: world {config.world!r}, {len(server.catalogue)} motion types, "
+              f"database {len(database)} bytes sha256 {server.db_hash.hex()[:16]}..., "
+              f"{config.tick_hz:g} ticks/s", file=sys.stderr, flush=True)
+        await stop.wait()
+        print("avatar-server: shutting down", file=sys.stderr, flush=True)
+    finally:
+        await server.close()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.remove_signal_handler(sig)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``avatar-server``; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        config = ServerConfig(host=args.host, port=args.port, tick_hz=args.tick_hz,
+                              status_interval=args.status_interval,
+                              max_clients=args.max_clients, db=args.db)
+        database = load_database(args.db)
+        asyncio.run(run(config, database))
+    except (ConfigError, OSError) as exc:
+        print(f"avatar-server: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
