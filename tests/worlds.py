@@ -51,6 +51,9 @@ def _motion(name: str, kind: str, axes: tuple[Axis, ...], samples: int,
     disp = np.zeros(grid.shape + (3,), dtype=np.float32)
     if kind == "cyclic":
         disp[..., 2] = 1.2 + 0.1 * nodes[..., 0]
+        # The figure travels steadily through the cycle, so the wrap is no jump.
+        travel = disp[..., None, None, :] * (np.arange(samples) / samples)[:, None, None]
+        pos = pos + travel.astype(np.float32)
     return MotionType(name, kind, grid, pos, ori, dur, boundaries, disp,  # type: ignore[arg-type]
                       effectors=(4,), metadata={"source": "tests/worlds.py"})
 

@@ -1,0 +1,246 @@
+"""One batched synthesis of every avatar of the world per frame.
+
+``Animator(database).poses(mirror, at)`` evaluates each avatar's current spec at its own
+time ``at - t0`` (server time, seconds), in one vectorised call per evaluator:
+
+1. Model-space poses from a kind -> evaluator table.  The database's own kinds ("pose",
+   "cyclic", "segmented") all go to one :class:`synthesis.frame.FrameSampler`, so the
+   common case is one call for all avatars; composite kinds (chalkboard text, helix path)
+   register their own evaluator with :meth:`Animator.register`.  For cyclic motions the
+   travel (whole cycles of displacement) is part of the model-space motion.
+2. World placement: heading about +Y, then the ground translation (x, z), plus the spec's
+   ground velocity times ``at - t0`` (dead reckoning).
+3. Cross-fades: avatars whose motion changed less than ``blend_time`` ago are also
+   evaluated under their previous spec, in the same batched way, and blended with a
+   smoothstep weight of ``(at - since) / blend_time`` (positions lerp, orientations slerp).
+
+The result is a pure function of the specs and ``at``: every client, and an offline
+replay, computes the same poses for the same world at the same server time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from motion_db import Database
+from synthesis.blend import corner_weights, window_indices
+from synthesis.frame import FrameMode, FrameSampler, place
+from synthesis.pose import Pose
+from synthesis.quaternion import lerp, slerp
+
+from .mirror import Columns, Mirror
+
+__all__ = ["BLEND_TIME", "Animator", "AvatarPoses", "EvalBatch", "Evaluator", "smoothstep"]
+
+#: Default cross-fade time between motions, seconds.
+BLEND_TIME = 0.3
+# Blended durations are kept positive, as synthesis.frame does.
+_MIN_DURATION = 1e-4
+
+
+@dataclass(frozen=True, eq=False)
+class AvatarPoses:
+    """World-space poses of N avatars at one server time.
+
+    ids: (N,) int64 avatar ids, ascending.  positions: (N, S, 3) float32 metres, world
+    space (Y up).  orientations: (N, S, 4) float32 unit quaternions (x, y, z, w), world.
+    """
+
+    ids: NDArray[np.int64]
+    positions: NDArray[np.float32]
+    orientations: NDArray[np.float32]
+
+    def __len__(self) -> int:
+        return int(self.ids.shape[0])
+
+    def index(self, avatar: int) -> int:
+        """Row of ``avatar`` in the arrays (KeyError if absent)."""
+        row = int(np.searchsorted(self.ids, avatar))
+        if row >= len(self.ids) or self.ids[row] != avatar:
+            raise KeyError(f"avatar {avatar} not in these poses")
+        return row
+
+    def pose(self, avatar: int) -> Pose:
+        """The pose of one avatar: positions (S, 3), orientations (S, 4), world space."""
+        row = self.index(avatar)
+        return Pose(self.positions[row], self.orientations[row])
+
+
+@dataclass(frozen=True, eq=False)
+class EvalBatch:
+    """What an evaluator gets for n avatars of its kinds.
+
+    motion: (n,) int64 motion indices; params: (n, P) float64 (P >= every motion's p,
+    clamped to the axes' ranges where the edge policy is not "extrapolate"); time: (n,)
+    float64 seconds since each spec's t0; texts: (n,) the specs' texts.
+    """
+
+    motion: NDArray[np.int64]
+    params: NDArray[np.float64]
+    time: NDArray[np.float64]
+    texts: tuple[str, ...]
+
+
+#: A batched evaluator: model-space Pose (n, S, 3) / (n, S, 4) float32 for an EvalBatch.
+Evaluator = Callable[[EvalBatch], Pose]
+
+
+def _take(texts: Sequence[str], rows: NDArray[np.intp]) -> tuple[str, ...]:
+    # Indexing an object array gathers in C, not in a Python loop over avatars.
+    return tuple(np.asarray(texts, dtype=object)[rows])
+
+
+def smoothstep(u: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``3u^2 - 2u^3`` of ``u`` clamped to [0, 1]; same shape.  C1 at both ends."""
+    v = np.clip(u, 0.0, 1.0)
+    out: NDArray[np.float64] = v * v * (3.0 - 2.0 * v)
+    return out
+
+
+class Animator:
+    """Batched synthesis of every avatar of a world from its motion database.
+
+    database: the world's motion database.  blend_time: cross-fade seconds between
+    motions (0 disables).  mode: "fast" or "exact" synthesis (see synthesis.frame).
+    """
+
+    def __init__(self, database: Database, *, blend_time: float = BLEND_TIME,
+                 mode: FrameMode = "fast") -> None:
+        if not blend_time >= 0.0:
+            raise ValueError(f"Expected `blend_time` >= 0, got {blend_time}")
+        self.database = database
+        self.blend_time = float(blend_time)
+        self.mode: FrameMode = mode
+        self.sampler = FrameSampler(database.motions)
+        self.segments = self.sampler.segments
+        self.kinds: tuple[str, ...] = tuple(m.kind for m in database.motions)
+        p = self.sampler.params
+        lo = np.full((len(self.kinds), p), -np.inf)
+        hi = np.full((len(self.kinds), p), np.inf)
+        for i, m in enumerate(database.motions):
+            for k, axis in enumerate(m.grid.axes):
+                if not axis.periodic and axis.edge != "extrapolate":
+                    lo[i, k], hi[i, k] = axis.lo, axis.hi
+        self._lo, self._hi = lo, hi
+        sample: Evaluator = self._sample
+        self._evaluators: dict[str, Evaluator] = {
+            "pose": sample, "cyclic": sample, "segmented": sample}
+        self._groups = self._group()
+
+    # ------------------------------------------------------------- evaluators
+
+    def register(self, kind: str, evaluator: Evaluator) -> None:
+        """Use ``evaluator`` for every motion type whose kind is ``kind``."""
+        self._evaluators[kind] = evaluator
+        self._groups = self._group()
+
+    def _group(self) -> list[tuple[Evaluator, NDArray[np.int64]]]:
+        # Motion types sharing one evaluator are evaluated in one call.
+        groups: dict[int, tuple[Evaluator, list[int]]] = {}
+        for i, kind in enumerate(self.kinds):
+            ev = self._evaluators.get(kind)
+            if ev is not None:
+                groups.setdefault(id(ev), (ev, []))[1].append(i)
+        return [(ev, np.asarray(members, dtype=np.int64)) for ev, members in groups.values()]
+
+    def _sample(self, batch: EvalBatch) -> Pose:
+        return self.sampler(batch.motion, batch.params, batch.time, self.mode)
+
+    # --------------------------------------------------------------- batches
+
+    def model_poses(self, motion: NDArray[np.int64], params: NDArray[np.float64],
+                    time: NDArray[np.float64], texts: Sequence[str] | None = None) -> Pose:
+        """Model-space poses of n avatars, grouped by evaluator (one call per group).
+
+        motion (n,) indices; params (n, P >= 1) (extra columns ignored, missing ones 0);
+        time (n,) seconds since t0.  Returns positions (n, S, 3), orientations (n, S, 4)
+        float32.  Indices outside the database are treated as motion 0 (the server
+        validates them; a frame must never fail).
+        """
+        n = motion.shape[0]
+        m = np.where((motion >= 0) & (motion < len(self.kinds)), motion, 0).astype(np.int64)
+        p = self.sampler.params
+        prm = np.zeros((n, p))
+        cols = min(p, params.shape[1])
+        prm[:, :cols] = params[:, :cols]
+        prm = np.clip(prm, self._lo[m], self._hi[m])
+        txt = tuple(texts) if texts is not None else ("",) * n
+        if len(self._groups) == 1 and len(self._groups[0][1]) == len(self.kinds):
+            return self._groups[0][0](EvalBatch(m, prm, time, txt))
+        # Motion types of a kind without an evaluator show the rest pose of motion 0.
+        out_p = np.empty((n, self.segments, 3), dtype=np.float32)
+        out_q = np.empty((n, self.segments, 4), dtype=np.float32)
+        known = np.isin(m, np.concatenate([g for _, g in self._groups]))
+        if not np.all(known):
+            zero = np.clip(np.zeros((1, p)), self._lo[:1], self._hi[:1])
+            rest = self._sample(EvalBatch(np.zeros(1, np.int64), zero, np.zeros(1), ("",)))
+            out_p[~known], out_q[~known] = rest.positions[0], rest.orientations[0]
+        for ev, members in self._groups:  # loop over evaluators, not avatars
+            rows = np.flatnonzero(np.isin(m, members))
+            if rows.size:
+                sub = ev(EvalBatch(m[rows], prm[rows], time[rows], _take(txt, rows)))
+                out_p[rows] = sub.positions
+                out_q[rows] = sub.orientations
+        return Pose(out_p, out_q)
+
+    def world_poses(self, motion: NDArray[np.int64], params: NDArray[np.float64],
+                    t0: NDArray[np.float64], place_rows: NDArray[np.float64], at: float,
+                    texts: Sequence[str] | None = None) -> Pose:
+        """World-space poses of n specs at server time ``at`` (seconds).
+
+        place_rows: (n, 5) x, z metres, heading radians, vx, vz m/s.  Returns (n, S, 3)
+        and (n, S, 4) float32, world space.
+        """
+        dt = at - t0
+        model = self.model_poses(motion, params, dt, texts)
+        x = place_rows[:, 0] + place_rows[:, 3] * dt
+        z = place_rows[:, 1] + place_rows[:, 4] * dt
+        return place(model, x, z, place_rows[:, 2])
+
+    def poses(self, world: Mirror | Columns, at: float) -> AvatarPoses:
+        """Every avatar of ``world`` at server time ``at`` seconds, cross-fades included."""
+        c = world.columns() if isinstance(world, Mirror) else world
+        n = len(c)
+        if n == 0:
+            return AvatarPoses(np.zeros(0, dtype=np.int64),
+                               np.zeros((0, self.segments, 3), dtype=np.float32),
+                               np.zeros((0, self.segments, 4), dtype=np.float32))
+        cur = self.world_poses(c.motion, c.params, c.t0, c.place, at, c.texts)
+        pos, ori = cur.positions, cur.orientations
+        if self.blend_time > 0.0:
+            w = smoothstep((at - c.since) / self.blend_time)
+            rows = np.flatnonzero(c.has_prev & (w < 1.0))
+            if rows.size:
+                prev = self.world_poses(
+                    c.prev_motion[rows], c.prev_params[rows], c.prev_t0[rows],
+                    c.prev_place[rows], at, _take(c.texts, rows))
+                u = np.broadcast_to(w[rows, None], (rows.size, self.segments))
+                pos = pos.copy()
+                ori = ori.copy()
+                pos[rows] = lerp(prev.positions, pos[rows], u.astype(np.float32))
+                ori[rows] = slerp(prev.orientations, ori[rows], u.astype(np.float32))
+        return AvatarPoses(c.ids.copy(), np.ascontiguousarray(pos, dtype=np.float32),
+                           np.ascontiguousarray(ori, dtype=np.float32))
+
+    # ----------------------------------------------------- timing (sender side)
+
+    def timing(self, motion: int, params: Sequence[float]) -> tuple[NDArray[np.float64],
+                                                                    NDArray[np.float64]]:
+        """Blended durations (K,) seconds and per-cycle displacement (3,) metres, model
+        space, of one motion at ``params``: the same blend as the frame's timing."""
+        m = self.database.motions[motion]
+        k = m.durations.shape[-1]
+        prm = np.zeros((1, m.params))
+        given = np.asarray(params, dtype=np.float64)[: m.params]
+        prm[0, : given.shape[0]] = given
+        prm = np.clip(prm, self._lo[motion, : m.params], self._hi[motion, : m.params])
+        idx, u = window_indices(m.grid, prm)
+        w = corner_weights(m.grid, u)[0]                                  # (W,)
+        dur = m.durations.reshape(-1, k).astype(np.float64)[idx[0]]      # (W, K)
+        disp = m.displacement.reshape(-1, 3).astype(np.float64)[idx[0]]  # (W, 3)
+        durations = np.maximum(w @ dur, _MIN_DURATION) if k else np.zeros(0)
+        return durations, w @ disp
