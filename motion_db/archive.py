@@ -15,7 +15,9 @@ Layout (all integers little-endian)::
 The header is JSON, not msgpack: it is a few kB, stdlib reads it in microseconds, it keeps
 motion_db free of the wire codec, and ``head -c 4096 db.marionet`` is readable. It holds the
 skeleton names and parents, database metadata, per motion type its name, kind, axes,
-boundaries, effectors and metadata, and for every array a *section* ``{encoding, shape,
+boundaries, effectors and metadata, per path motion type (``paths``: chalkboard, helix) its
+name, path kind, base family index, axes, speed, text limit and metadata (no arrays: a path
+is computed at run time; the font is among the named arrays), and for every array a *section* ``{encoding, shape,
 offset, nbytes, ...}`` locating it in the uncompressed block (8-byte aligned, zero padded).
 
 Encodings and their error (stated, and asserted by the tests):
@@ -55,6 +57,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from synthesis.composite import PathMotion
 from synthesis.grid import Axis, Grid
 from synthesis.motion import MotionType
 from synthesis.skeleton import Skeleton
@@ -188,9 +191,7 @@ def _motion_header(block: _Block, m: MotionType, quantize: bool) -> dict[str, An
     return {
         "name": m.name,
         "kind": m.kind,
-        "axes": [{"name": a.name, "lo": float(a.lo), "hi": float(a.hi), "count": int(a.count),
-                  "periodic": bool(a.periodic), "unit": a.unit,
-                  "interpolation": a.interpolation, "edge": a.edge} for a in m.grid.axes],
+        "axes": [_axis_header(a) for a in m.grid.axes],
         "boundaries": list(m.boundaries),
         "effectors": list(m.effectors),
         "metadata": _check_strings(m.metadata, f"the metadata of {m.name!r}"),
@@ -199,6 +200,19 @@ def _motion_header(block: _Block, m: MotionType, quantize: bool) -> dict[str, An
         "durations": block.raw(m.durations),
         "displacement": block.raw(m.displacement),
     }
+
+
+def _axis_header(a: Axis) -> dict[str, Any]:
+    return {"name": a.name, "lo": float(a.lo), "hi": float(a.hi), "count": int(a.count),
+            "periodic": bool(a.periodic), "unit": a.unit,
+            "interpolation": a.interpolation, "edge": a.edge}
+
+
+def _path_header(p: PathMotion) -> dict[str, Any]:
+    return {"name": p.name, "path": p.path, "base": p.base,
+            "axes": [_axis_header(a) for a in p.axes], "speed": float(p.speed),
+            "text_max": p.text_max,
+            "metadata": _check_strings(p.metadata, f"the metadata of {p.name!r}")}
 
 
 def dumps(db: Database, *, quantize: bool = True, compress: bool = True) -> bytes:
@@ -217,6 +231,7 @@ def dumps(db: Database, *, quantize: bool = True, compress: bool = True) -> byte
                      "offsets": block.raw(skel.offsets.astype(np.float64))},
         "metadata": _check_strings(db.metadata, "the database metadata"),
         "motions": [_motion_header(block, m, quantize) for m in db.motions],
+        "paths": [_path_header(p) for p in db.paths],
         # Sorted: the dicts' insertion order carries no meaning, the bytes must not vary.
         "arrays": {k: block.raw(db.arrays[k]) for k in sorted(db.arrays)},
         "extras": {k: block.add(db.extras[k]) for k in sorted(db.extras)},
@@ -400,6 +415,19 @@ def _motion(block: bytes, m: dict[str, Any]) -> MotionType:
         metadata=_check_strings(m["metadata"], f"the metadata of {name!r}"))
 
 
+def _path(p: dict[str, Any]) -> PathMotion:
+    # PathMotion validates names, kinds and ranges itself; here only the JSON types.
+    name = p["name"]
+    if not isinstance(name, str):
+        raise ArchiveError("malformed archive: path name must be a string")
+    if type(p["speed"]) not in (int, float) or p["path"] not in ("text", "helix"):
+        raise ArchiveError(f"malformed archive: path {name!r} has a bad speed or kind")
+    return PathMotion(name=name, path=p["path"], base=_int(p["base"], f"{name}.base"),
+                      axes=tuple(_axis(a) for a in p["axes"]), speed=float(p["speed"]),
+                      text_max=_int(p["text_max"], f"{name}.text_max"),
+                      metadata=_check_strings(p["metadata"], f"the metadata of {name!r}"))
+
+
 def _reject_constant(token: str) -> None:
     raise ArchiveError(f"malformed archive: non-finite number {token} in header")
 
@@ -434,7 +462,8 @@ def loads(data: bytes | bytearray | memoryview) -> Database:
             motions=tuple(_motion(block, m) for m in header["motions"]),
             metadata=_check_strings(header["metadata"], "the database metadata"),
             arrays={k: _array(block, v, f"arrays[{k!r}]") for k, v in header["arrays"].items()},
-            extras={k: _bytes(block, v, f"extras[{k!r}]") for k, v in header["extras"].items()})
+            extras={k: _bytes(block, v, f"extras[{k!r}]") for k, v in header["extras"].items()},
+            paths=tuple(_path(p) for p in header["paths"]))
     except ArchiveError:
         raise
     except (ValueError, TypeError, KeyError, IndexError, AttributeError, OverflowError,

@@ -415,3 +415,102 @@ def test_database_copies_and_freezes_its_inputs(db: Database) -> None:
     big_endian = Database(db.skeleton, db.motions, arrays={"x": np.arange(3, dtype=">i4")})
     back = loads(dumps(big_endian))
     np.testing.assert_array_equal(back.arrays["x"], [0, 1, 2])
+
+
+# ------------------------------------------------------------------------- path motion types
+
+
+def make_path_db(seed: int = 0) -> Database:
+    """``make_db`` plus a 3-parameter hand family driven by a text path and a helix."""
+    from motion_db.database import font_entries
+    from synthesis.composite import PathMotion
+    from synthesis.paths import Font
+
+    base = make_db(seed)
+    rng = np.random.default_rng(seed + 100)
+    hand3 = _motion(rng, "hand3", "pose", (Axis("x", -0.3, 0.4, 3, unit="m"),
+                                           Axis("y", 0.6, 1.4, 2, unit="m"),
+                                           Axis("z", 0.2, 0.6, 2, unit="m")), 1)
+    motions = base.motions + (hand3,)
+    h = len(motions) - 1
+    font = Font("ab", rng.normal(size=(5, 2)), np.array([0, 2, 5]), np.array([0.7, 0.9]))
+    arrays, meta = font_entries(font)
+    text = PathMotion("board", "text", h, (Axis("x", -0.3, 0.4, 2, unit="m"),
+                                           Axis("y", 0.6, 1.4, 2), Axis("z", 0.2, 0.6, 2),
+                                           Axis("height", 0.02, 0.2, 2, edge="error")),
+                      0.3, 32, {"note": "writes"})
+    helix = PathMotion("spiral", "helix", h, tuple(
+        Axis(n, 0.0, 1.0, 2) for n in ("cx", "cy", "cz", "radius", "pitch", "turns")), 0.5)
+    return Database(base.skeleton, motions, {**base.metadata, **meta},
+                    {**base.arrays, **arrays}, base.extras, paths=(text, helix))
+
+
+def test_paths_round_trip_and_share_the_index_space() -> None:
+    db = make_path_db()
+    back = loads(dumps(db))
+    assert back.names == db.names == make_db().names + ("hand3", "board", "spiral")
+    assert back.index("board") == 7 and back.index("spiral") == 8
+    assert back.catalogue() == db.catalogue()
+    for p, q in zip(db.paths, back.paths):
+        assert (q.name, q.path, q.base, q.axes, q.speed, q.text_max, q.metadata) == (
+            p.name, p.path, p.base, p.axes, p.speed, p.text_max, p.metadata)
+    board = back.catalogue()[7]
+    assert board == {
+        "index": 7, "name": "board", "kind": "text",
+        "params": [{"name": a.name, "unit": a.unit, "lo": a.lo, "hi": a.hi, "count": a.count,
+                    "periodic": False, "interpolation": "linear", "edge": a.edge}
+                   for a in db.paths[0].axes],
+        "text_max": 32, "base": "hand3", "speed": 0.3, "samples": 0, "boundaries": [],
+        "durations": [], "effectors": ["s5", "s2"], "metadata": {"note": "writes"}}
+    assert back.catalogue()[8]["text_max"] == 0
+    font, font_back = db.font(), back.font()
+    assert font is not None and font_back is not None and font_back.chars == "ab"
+    np.testing.assert_array_equal(font_back.points, font.points)
+    np.testing.assert_array_equal(font_back.starts, font.starts)
+    assert back.path("spiral") is back.paths[1] and back.motion("hand3") is back.motions[6]
+    with pytest.raises(KeyError, match="is a path motion type"):
+        back.motion("board")
+    with pytest.raises(KeyError, match="is a grid motion type"):
+        back.path("hand3")
+    assert dumps(make_path_db()) == dumps(db)
+    assert make_db().font() is None and loads(dumps(make_db())).paths == ()
+
+
+def test_database_validates_its_paths() -> None:
+    db = make_path_db()
+    board, helix = db.paths
+    with pytest.raises(ValueError, match="unique, repeated: 'walk'"):
+        Database(db.skeleton, db.motions, db.metadata, db.arrays,
+                 paths=(helix.__class__("walk", "helix", 6, helix.axes, 1.0),))
+    with pytest.raises(ValueError, match="static pose family of 3 parameters"):
+        Database(db.skeleton, db.motions, paths=(helix.__class__("s", "helix", 0, helix.axes,
+                                                                 1.0),))
+    with pytest.raises(ValueError, match="base 9 outside"):
+        Database(db.skeleton, db.motions, paths=(helix.__class__("s", "helix", 9, helix.axes,
+                                                                 1.0),))
+    with pytest.raises(ValueError, match="A text path needs the font"):
+        Database(db.skeleton, db.motions, paths=(board,))
+    with pytest.raises(ValueError, match="Incomplete font"):
+        Database(db.skeleton, db.motions, arrays={"font.points": np.zeros((2, 2))})
+
+
+PATH_FORGERIES = {
+    "no paths": lambda h: h.pop("paths"),
+    "unknown path kind": _set("paths.0.path", "spline"),
+    "base out of range": _set("paths.1.base", 40),
+    "base not a hand family": _set("paths.1.base", 2),
+    "negative text_max": _set("paths.0.text_max", -1),
+    "text on a helix": _set("paths.1.text_max", 5),
+    "speed not a number": _set("paths.0.speed", "fast"),
+    "zero speed": _set("paths.0.speed", 0.0),
+    "wrong axes": _set("paths.1.axes", []),
+    "duplicate name": _set("paths.1.name", "board"),
+    "font chars missing": lambda h: h["metadata"].pop("font.chars"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(PATH_FORGERIES))
+def test_forged_paths_are_refused(name: str) -> None:
+    data = dumps(make_path_db())
+    with pytest.raises(ArchiveError, match="^malformed archive"):
+        loads(_forge(data, PATH_FORGERIES[name]))

@@ -1,0 +1,346 @@
+"""Path motions: a static pose family driven along a path over time (chalkboard, helix).
+
+The paper drove the hand-placement family from more than grid parameters: the figure wrote
+any typed text on a chalkboard from one captured alphabet, and reached along a helix. A
+:class:`PathMotion` is the runtime description of such a motion type: which path
+(``"text"`` or ``"helix"``), which static pose family (``base``, whose parameters are the
+effector's model-space position x, y, z) and how fast the effector travels.
+
+:class:`PathSampler` evaluates N avatars per call, all at once:
+
+1. every avatar's polyline (``text_path`` / ``helix_path``) is built once per distinct
+   (path, params, text) and cached; the padded :class:`~synthesis.paths.PathBatch` of the
+   whole frame is cached too, so a steady frame does no per-avatar Python work;
+2. the batch is sampled at every avatar's time (one vectorised call) -> effector targets;
+3. the base family is synthesized at those targets (one batched ``FrameSampler`` call);
+4. the paper's *iterative accuracy optimisation*: a few damped Gauss-Newton iterations on
+   the family's parameters (``solve_params``), the model being synthesis followed by
+   limb-length enforcement, so that the enforced hand really is on the path;
+5. limb-length enforcement of the final pose (the paper's helix reach was deformed by it;
+   step 4 puts the hand back on the helix afterwards).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .constraints import enforce_limb_lengths
+from .frame import FrameMode, FrameSampler
+from .grid import Axis, Grid
+from .motion import MotionType
+from .paths import Font, PathBatch, helix_path, text_path
+from .pose import Pose
+from .skeleton import Skeleton
+from .solve import solve_params
+
+__all__ = ["PATH_PARAMS", "SOLVE_MARGIN", "PathKind", "PathMotion", "PathSampler",
+           "path_duration", "path_polyline", "solve_family"]
+
+PathKind = Literal["text", "helix"]
+F64 = NDArray[np.float64]
+
+# Parameter names of each path kind, in order (the axes of a PathMotion must match).
+PATH_PARAMS: dict[str, tuple[str, ...]] = {
+    "text": ("x", "y", "z", "height"),
+    "helix": ("cx", "cy", "cz", "radius", "pitch", "turns"),
+}
+# Grid cells the accuracy solve may step beyond a linear axis (see ``solve_family``).
+SOLVE_MARGIN = 0.5
+# Cached polylines at most (distinct (path, params, text) triples); cleared when full.
+_CACHE_LIMIT = 4096
+
+
+@dataclass(frozen=True, eq=False)
+class PathMotion:
+    """A runtime path motion type (frozen).
+
+    name: e.g. "chalkboard", "helix".
+    path: "text" (write ``text`` on a board) or "helix".
+    base: index (into the database's grid motion types) of the static pose family whose
+        parameters are the effector position (x, y, z) metres, model space.
+    axes: the parameters, for validation only (no grid): text (x, y, z, height) = model-space
+        start of the baseline and the letter height, metres; helix (cx, cy, cz, radius,
+        pitch, turns) metres and turns.
+    speed: m/s of the effector along the path (pen lifts included).
+    text_max: UTF-8 bytes of text accepted (0 for a helix).
+    metadata: free-form strings.
+    """
+
+    name: str
+    path: PathKind
+    base: int
+    axes: tuple[Axis, ...]
+    speed: float
+    text_max: int = 0
+    metadata: dict[str, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError("Expected `name` to be a non-empty string")
+        if self.path not in PATH_PARAMS:
+            raise ValueError(f"{self.name}: unknown path {self.path!r}; use 'text' or 'helix'")
+        axes = tuple(self.axes)
+        if not all(isinstance(a, Axis) for a in axes):
+            raise TypeError(f"{self.name}: expected `axes` to be Axis objects")
+        names = tuple(a.name for a in axes)
+        if names != PATH_PARAMS[self.path]:
+            raise ValueError(f"{self.name}: a {self.path} path needs axes "
+                             f"{PATH_PARAMS[self.path]}, got {names}")
+        if any(a.periodic for a in axes):
+            raise ValueError(f"{self.name}: path parameters cannot be periodic")
+        if isinstance(self.base, bool) or int(self.base) != self.base or self.base < 0:
+            raise ValueError(f"{self.name}: expected `base` to be an index >= 0, got {self.base}")
+        speed = float(self.speed)
+        if not (np.isfinite(speed) and speed > 0):
+            raise ValueError(f"{self.name}: expected `speed` > 0 m/s, got {self.speed}")
+        if isinstance(self.text_max, bool) or int(self.text_max) != self.text_max \
+                or self.text_max < 0:
+            raise ValueError(f"{self.name}: expected `text_max` to be an int >= 0")
+        if self.path == "helix" and self.text_max:
+            raise ValueError(f"{self.name}: a helix takes no text (text_max must be 0)")
+        meta = dict(self.metadata)
+        for k, v in meta.items():
+            if not isinstance(k, str) or not isinstance(v, str):
+                raise TypeError(f"{self.name}: expected `metadata` to map str to str")
+        object.__setattr__(self, "axes", axes)
+        object.__setattr__(self, "base", int(self.base))
+        object.__setattr__(self, "speed", speed)
+        object.__setattr__(self, "text_max", int(self.text_max))
+        object.__setattr__(self, "metadata", meta)
+
+    @property
+    def params(self) -> int:
+        """Number of parameters p."""
+        return len(self.axes)
+
+    def check(self, params: ArrayLike, text: str = "") -> F64:
+        """Validate one avatar's ``params (p,)`` and ``text``; returns params as float64.
+
+        Raises ValueError when a parameter is outside its axis (``edge="error"``) or not
+        positive where a size is needed, or the text is too long for ``text_max``.
+        """
+        prm = np.asarray(params, dtype=np.float64)
+        if prm.shape != (self.params,) or not np.all(np.isfinite(prm)):
+            raise ValueError(f"{self.name}: expected `params` to be {self.params} finite "
+                             f"floats {PATH_PARAMS[self.path]}, got shape {prm.shape}")
+        for a, v in zip(self.axes, prm, strict=True):
+            if a.edge == "error" and not a.lo - 1e-9 <= v <= a.hi + 1e-9:
+                raise ValueError(f"{self.name}: parameter {a.name!r} = {v} outside "
+                                 f"[{a.lo}, {a.hi}]")
+        if not isinstance(text, str):
+            raise TypeError(f"{self.name}: expected `text` to be a str, got {type(text)}")
+        if len(text.encode("utf-8")) > self.text_max:
+            raise ValueError(f"{self.name}: text of {len(text.encode('utf-8'))} UTF-8 bytes "
+                             f"exceeds text_max = {self.text_max}")
+        if self.path == "text" and prm[3] <= 0:
+            raise ValueError(f"{self.name}: letter height must be > 0, got {prm[3]}")
+        if self.path == "helix" and (prm[5] <= 0 or prm[3] < 0):
+            raise ValueError(f"{self.name}: a helix needs turns > 0 and radius >= 0")
+        return prm
+
+
+def path_polyline(path: PathMotion, params: ArrayLike, text: str = "",
+                  font: Font | None = None) -> tuple[F64, F64]:
+    """One avatar's effector path: vertices (K, 3) metres, model space, and times (K,) s.
+
+    params: (p,) as in ``path.axes``; text and font: what to write (text paths only).
+    """
+    prm = path.check(params, text)
+    if path.path == "text":
+        if font is None:
+            raise ValueError(f"{path.name}: a text path needs a font")
+        return text_path(font, text, prm[:3], float(prm[3]), path.speed)
+    return helix_path(prm[:3], float(prm[3]), float(prm[4]), float(prm[5]), path.speed)
+
+
+def path_duration(path: PathMotion, params: ArrayLike, text: str = "",
+                  font: Font | None = None) -> float:
+    """Seconds the effector takes along the whole path (``path_polyline``'s last time)."""
+    _, times = path_polyline(path, params, text, font)
+    return float(times[-1])
+
+
+def solve_family(motion: MotionType) -> tuple[MotionType, F64, F64]:
+    """The model of the accuracy optimisation for a static pose family, and its bounds.
+
+    Limb-length enforcement can push the effector of a target on the grid's boundary
+    outwards, where clamped parameters could never bring it back. The solve therefore uses
+    the same grid data with ``edge="extrapolate"`` on the linear axes (the edge cell
+    continued linearly) and lets the parameters go ``SOLVE_MARGIN`` cells beyond the grid.
+    Returns ``(family, lower (p,), upper (p,))``; the arrays are shared, not copied.
+    """
+    axes = tuple(a if a.periodic else replace(a, edge="extrapolate") for a in motion.grid.axes)
+    family = replace(motion, grid=Grid(axes))
+    margin = np.array([0.0 if a.periodic else SOLVE_MARGIN * a.spacing for a in axes])
+    lower = np.array([-np.inf if a.periodic else a.lo for a in axes]) - margin
+    upper = np.array([np.inf if a.periodic else a.hi for a in axes]) + margin
+    return family, lower, upper
+
+
+class PathSampler:
+    """Batched evaluation of path motions; build once, call every frame.
+
+    motions: the database's grid motion types (``PathMotion.base`` indexes them; every base
+        must be a static pose family with 3 parameters).
+    paths: the path motion types, indexed by ``path_index`` of ``__call__``.
+    font: the alphabet of text paths (None if no path writes text).
+    skeleton: the figure (limb lengths for enforcement).
+    iterations: Gauss-Newton iterations of the accuracy optimisation (0 disables it).
+    """
+
+    def __init__(self, motions: Sequence[MotionType], paths: Sequence[PathMotion],
+                 font: Font | None, skeleton: Skeleton, iterations: int = 2) -> None:
+        self.motions = tuple(motions)
+        self.paths = tuple(paths)
+        if not self.paths:
+            raise ValueError("Expected at least one path motion")
+        if not isinstance(skeleton, Skeleton):
+            raise TypeError(f"Expected `skeleton` to be a Skeleton, got {type(skeleton)}")
+        for p in self.paths:
+            if not isinstance(p, PathMotion):
+                raise TypeError(f"Expected PathMotion, got {type(p).__name__}")
+            if p.base >= len(self.motions):
+                raise ValueError(f"{p.name}: base {p.base} outside the {len(self.motions)} "
+                                 "motion types")
+            b = self.motions[p.base]
+            if b.kind != "pose" or b.params != 3 or len(b.effectors) < 1:
+                raise ValueError(f"{p.name}: base {b.name!r} must be a static pose family "
+                                 "with 3 parameters (the effector position) and an effector")
+            if p.path == "text" and font is None:
+                raise ValueError(f"{p.name}: a text path needs a font")
+        if isinstance(iterations, bool) or int(iterations) != iterations or iterations < 0:
+            raise ValueError(f"Expected `iterations` to be an int >= 0, got {iterations}")
+        self.font = font
+        self.skeleton = skeleton
+        self.iterations = int(iterations)
+        self.params = max(p.params for p in self.paths)
+        bases = sorted({p.base for p in self.paths})
+        families = [solve_family(self.motions[b]) for b in bases]
+        # The accuracy solve and the final pose use the same (edge-extrapolating) model.
+        self._frame = FrameSampler([f for f, _, _ in families])
+        self._slot = np.full(len(self.motions), -1, dtype=np.intp)
+        self._slot[bases] = np.arange(len(bases))
+        self._base = np.array([p.base for p in self.paths], dtype=np.intp)
+        self._effector = np.array([self.motions[p.base].effectors[0] for p in self.paths],
+                                  dtype=np.intp)
+        # Solve bounds: the union over the bases (each clamps its own grid beyond them).
+        self._lower = np.min([lo for _, lo, _ in families], axis=0)
+        self._upper = np.max([hi for _, _, hi in families], axis=0)
+        self._polylines: dict[tuple[int, bytes, str], tuple[F64, F64]] = {}
+        self._batch_key: tuple[bytes, bytes, tuple[str, ...]] | None = None
+        self._batch: PathBatch | None = None
+
+    # ------------------------------------------------------------------ validation
+
+    def _check(self, path_index: ArrayLike, params: ArrayLike, texts: Sequence[str],
+               time: ArrayLike) -> tuple[NDArray[np.intp], F64, tuple[str, ...], F64]:
+        pi = np.asarray(path_index)
+        if pi.ndim != 1:
+            raise ValueError(f"Expected `path_index` to have shape (N,), got {pi.shape}")
+        if pi.size and pi.dtype.kind not in "iu":
+            raise TypeError(f"Expected `path_index` to be integers, got dtype {pi.dtype}")
+        pi = pi.astype(np.intp)
+        n = pi.shape[0]
+        if np.any((pi < 0) | (pi >= len(self.paths))):
+            raise ValueError(f"Expected `path_index` values in [0, {len(self.paths)})")
+        prm = np.asarray(params, dtype=np.float64)
+        if prm.ndim != 2 or prm.shape[0] != n or prm.shape[1] < self.params:
+            raise ValueError(f"Expected `params` to have shape ({n}, P) with P >= "
+                             f"{self.params}, got {prm.shape}")
+        txt = tuple(texts)
+        if len(txt) != n:
+            raise ValueError(f"Expected {n} texts, got {len(txt)}")
+        tm = np.asarray(time, dtype=np.float64)
+        if tm.shape != (n,):
+            raise ValueError(f"Expected `time` to have shape ({n},), got {tm.shape}")
+        if not (np.all(np.isfinite(prm)) and np.all(np.isfinite(tm))):
+            raise ValueError("Expected `params` and `time` to be finite")
+        return pi, prm, txt, tm
+
+    # ------------------------------------------------------------------ paths
+
+    def _polyline(self, k: int, params: F64, text: str) -> tuple[F64, F64]:
+        path = self.paths[k]
+        prm = params[:path.params]
+        key = (k, prm.tobytes(), text if path.path == "text" else "")
+        hit = self._polylines.get(key)
+        if hit is None:
+            if len(self._polylines) >= _CACHE_LIMIT:
+                self._polylines.clear()
+            hit = path_polyline(path, prm, key[2], self.font)
+            self._polylines[key] = hit
+        return hit
+
+    def batch(self, path_index: ArrayLike, params: ArrayLike, texts: Sequence[str]) -> PathBatch:
+        """The padded paths of N avatars (cached while the specs stay the same).
+
+        path_index: (N,) ints into ``paths``; params: (N, P); texts: N strings.
+        """
+        pi, prm, txt, _ = self._check(path_index, params, texts, np.zeros(len(texts)))
+        return self._batch_of(pi, prm, txt)
+
+    def _batch_of(self, pi: NDArray[np.intp], prm: F64, txt: tuple[str, ...]) -> PathBatch:
+        key = (pi.tobytes(), prm.tobytes(), txt)
+        if self._batch is not None and key == self._batch_key:
+            return self._batch
+        # Runs only when some avatar's spec changed (rare), not every frame.
+        batch = PathBatch.from_paths([self._polyline(int(k), prm[i], txt[i])
+                                      for i, k in enumerate(pi)])
+        self._batch_key, self._batch = key, batch
+        return batch
+
+    def durations(self, path_index: ArrayLike, params: ArrayLike,
+                  texts: Sequence[str]) -> F64:
+        """(N,) seconds each avatar's path takes."""
+        return self.batch(path_index, params, texts).durations
+
+    def targets(self, path_index: ArrayLike, params: ArrayLike, texts: Sequence[str],
+                time: ArrayLike) -> F64:
+        """(N, 3) metres, model space: where each avatar's effector should be at ``time``."""
+        pi, prm, txt, tm = self._check(path_index, params, texts, time)
+        return self._batch_of(pi, prm, txt).sample(tm)
+
+    # ------------------------------------------------------------------ synthesis
+
+    def __call__(self, path_index: ArrayLike, params: ArrayLike, texts: Sequence[str],
+                 time: ArrayLike, mode: FrameMode = "fast") -> Pose:
+        """Poses of N avatars following their paths.
+
+        path_index: (N,) ints into ``paths``; params: (N, P), P >= the largest p (a path
+        with fewer parameters reads the first p columns); texts: N strings (ignored for a
+        helix); time: (N,) seconds since each avatar's motion started (clamped to the
+        path's ends: before it the effector waits at the start, after it at the end);
+        mode: as for ``FrameSampler``. Returns a Pose, positions (N, S, 3) metres, model
+        space, orientations (N, S, 4), float32; the limb lengths are the skeleton's.
+        """
+        if mode not in ("fast", "exact"):
+            raise ValueError(f"Expected `mode` to be 'fast' or 'exact', got {mode!r}")
+        pi, prm, txt, tm = self._check(path_index, params, texts, time)
+        n = pi.shape[0]
+        if n == 0:
+            s = self.skeleton.size
+            return Pose(np.zeros((0, s, 3), np.float32), np.zeros((0, s, 4), np.float32))
+        target = self._batch_of(pi, prm, txt).sample(tm)                     # (N, 3)
+        slots = self._slot[self._base[pi]]
+        rows = np.arange(n)
+        eff = self._effector[pi]
+        zero = np.zeros(n)
+
+        def pose_at(x: F64) -> Pose:
+            pose = self._frame(slots, x, zero, mode)
+            return enforce_limb_lengths(self.skeleton, pose)
+
+        def model(x: F64) -> F64:
+            out: F64 = pose_at(x).positions[rows, eff].astype(np.float64)
+            return out
+
+        x = np.clip(target, self._lower, self._upper)
+        if self.iterations:
+            x = solve_params(model, target, x, self._lower, self._upper,
+                             max_iter=self.iterations, tol=1e-4).params
+        return pose_at(x)
