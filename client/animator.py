@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 
 from motion_db import Database
 from synthesis.blend import corner_weights, window_indices
+from synthesis.composite import PathSampler
 from synthesis.frame import FrameMode, FrameSampler, place
 from synthesis.pose import Pose
 from synthesis.quaternion import lerp, slerp
@@ -117,18 +118,28 @@ class Animator:
         self.mode: FrameMode = mode
         self.sampler = FrameSampler(database.motions)
         self.segments = self.sampler.segments
-        self.kinds: tuple[str, ...] = tuple(m.kind for m in database.motions)
-        p = self.sampler.params
+        paths = database.paths
+        # Wire order: the grid motion types, then the path motions (chalkboard, helix).
+        self.kinds: tuple[str, ...] = (tuple(m.kind for m in database.motions)
+                                       + tuple(pm.path for pm in paths))
+        axes = [m.grid.axes for m in database.motions] + [pm.axes for pm in paths]
+        p = max(self.sampler.params, max((len(a) for a in axes), default=0))
         lo = np.full((len(self.kinds), p), -np.inf)
         hi = np.full((len(self.kinds), p), np.inf)
-        for i, m in enumerate(database.motions):
-            for k, axis in enumerate(m.grid.axes):
+        for i, motion_axes in enumerate(axes):
+            for k, axis in enumerate(motion_axes):
                 if not axis.periodic and axis.edge != "extrapolate":
                     lo[i, k], hi[i, k] = axis.lo, axis.hi
         self._lo, self._hi = lo, hi
+        self._params = p
         sample: Evaluator = self._sample
         self._evaluators: dict[str, Evaluator] = {
             "pose": sample, "cyclic": sample, "segmented": sample}
+        if paths:
+            self.paths = PathSampler(database.motions, paths, database.font(),
+                                     database.skeleton)
+            follow: Evaluator = self._follow
+            self._evaluators.update(text=follow, helix=follow)
         self._groups = self._group()
 
     # ------------------------------------------------------------- evaluators
@@ -148,7 +159,13 @@ class Animator:
         return [(ev, np.asarray(members, dtype=np.int64)) for ev, members in groups.values()]
 
     def _sample(self, batch: EvalBatch) -> Pose:
-        return self.sampler(batch.motion, batch.params, batch.time, self.mode)
+        return self.sampler(batch.motion, batch.params[:, : self.sampler.params], batch.time,
+                            self.mode)
+
+    def _follow(self, batch: EvalBatch) -> Pose:
+        # Path motions: the hand follows each avatar's helix or written text.
+        path_index = batch.motion - len(self.database.motions)
+        return self.paths(path_index, batch.params, batch.texts, batch.time, self.mode)
 
     # --------------------------------------------------------------- batches
 
@@ -163,7 +180,7 @@ class Animator:
         """
         n = motion.shape[0]
         m = np.where((motion >= 0) & (motion < len(self.kinds)), motion, 0).astype(np.int64)
-        p = self.sampler.params
+        p = self._params
         prm = np.zeros((n, p))
         cols = min(p, params.shape[1])
         prm[:, :cols] = params[:, :cols]
