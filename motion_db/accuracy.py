@@ -17,6 +17,9 @@ measures the effector's distance from each target:
   slerp tree of the rotations), then ``forward``. The paper argues the hybrid
   representation is more stable; this measures it.
 
+:func:`fast_vs_exact` measures how far the frame call's fast mode (one hemisphere-aligned
+weighted sum) departs from the exact interpolation tree on every grid motion type.
+
 ``report`` returns plain JSON-able numbers; :func:`format_report` renders them as a table.
 """
 
@@ -30,6 +33,7 @@ from numpy.typing import NDArray
 from synthesis.blend import blend_exact, synthesize_pose, window_indices
 from synthesis.composite import solve_family
 from synthesis.constraints import enforce_limb_lengths
+from synthesis.frame import FrameSampler
 from synthesis.kinematics import forward, inverse
 from synthesis.motion import MotionType
 from synthesis.pose import Pose
@@ -37,7 +41,7 @@ from synthesis.solve import solve_params
 
 from .database import Database
 
-__all__ = ["format_report", "hand_family", "report"]
+__all__ = ["fast_vs_exact", "format_report", "hand_family", "report"]
 
 F64 = NDArray[np.float64]
 
@@ -76,6 +80,36 @@ def _joint_angle_synthesis(db: Database, m: MotionType, targets: F64) -> Pose:
     return forward(db.skeleton, local_b, root_b[:, 0])
 
 
+def fast_vs_exact(db: Database, n: int = 500, seed: int = 0) -> dict[str, dict[str, float]]:
+    """Fast against exact synthesis at ``n`` random params and times per grid motion type.
+
+    Returns, per motion type name, ``position_max_mm`` / ``position_mean_mm`` (segment
+    origins) and ``angle_max_deg`` / ``angle_mean_deg`` (segment orientations). Both modes
+    are exact at grid nodes; between them the fast weighted sum of quaternions is not a
+    slerp tree, and this is how much that shows.
+    """
+    sampler = FrameSampler(db.motions)
+    rng = np.random.default_rng(seed)
+    out: dict[str, dict[str, float]] = {}
+    for i, m in enumerate(db.motions):  # a few motion types, each one batched call
+        lo = np.array([a.lo for a in m.grid.axes])
+        hi = np.array([a.hi for a in m.grid.axes])
+        params = np.zeros((n, sampler.params))
+        params[:, : m.params] = lo + (hi - lo) * rng.random((n, m.params))
+        period = float(m.durations.sum(axis=-1).max()) if m.durations.shape[-1] else 1.0
+        time = period * rng.random(n)
+        motion = np.full(n, i)
+        fast = sampler(motion, params, time, "fast")
+        exact = sampler(motion, params, time, "exact")
+        dp = np.linalg.norm(fast.positions.astype(np.float64) - exact.positions, axis=-1)
+        dots = np.abs(np.sum(fast.orientations.astype(np.float64) * exact.orientations, -1))
+        angle = np.degrees(2.0 * np.arccos(np.clip(dots, 0.0, 1.0)))
+        out[m.name] = {"position_max_mm": float(dp.max() * 1000),
+                       "position_mean_mm": float(dp.mean() * 1000),
+                       "angle_max_deg": float(angle.max()), "angle_mean_deg": float(angle.mean())}
+    return out
+
+
 def report(db: Database, n: int = 500, seed: int = 0) -> dict[str, Any]:
     """Hand-placement accuracy of ``db`` at ``n`` random targets (deterministic in ``seed``).
 
@@ -84,8 +118,9 @@ def report(db: Database, n: int = 500, seed: int = 0) -> dict[str, Any]:
     effector errors ``direct_mean_cm``, ``direct_max_cm``, ``enforced_mean_cm``,
     ``enforced_max_cm``, ``optimised_mean_mm``, ``optimised_max_mm``,
     ``joint_angle_mean_cm``, ``joint_angle_max_cm``, plus ``iterations_mean`` and
-    ``iterations_max`` (Gauss-Newton iterations) and ``limb_error_max_mm`` (the largest
-    limb-length error of the direct synthesis, which enforcement removes).
+    ``iterations_max`` (Gauss-Newton iterations), ``limb_error_max_mm`` (the largest
+    limb-length error of the direct synthesis, which enforcement removes) and
+    ``fast_vs_exact`` (see :func:`fast_vs_exact`).
     """
     if isinstance(n, bool) or int(n) != n or n < 1:
         raise ValueError(f"Expected `n` to be an integer >= 1, got {n}")
@@ -133,6 +168,7 @@ def report(db: Database, n: int = 500, seed: int = 0) -> dict[str, Any]:
         "iterations_mean": float(solved.iterations.mean()),
         "iterations_max": int(solved.iterations.max()),
         "limb_error_max_mm": float(limb.max() * 1000),
+        "fast_vs_exact": fast_vs_exact(db, n, seed),
     }
 
 
@@ -156,4 +192,7 @@ def format_report(result: dict[str, Any]) -> str:
                  f"max {result['iterations_max']}")
     lines.append(f"  largest limb-length error before enforcement: "
                  f"{result['limb_error_max_mm']:.1f} mm")
+    lines.append("  fast vs exact synthesis (max position mm / max angle deg):")
+    for name, d in result.get("fast_vs_exact", {}).items():
+        lines.append(f"    {name:<12}{d['position_max_mm']:>8.3f} mm{d['angle_max_deg']:>8.3f} deg")
     return "\n".join(lines)
