@@ -62,7 +62,8 @@ def test_format_report_is_a_table(result: dict[str, float]) -> None:
     text = format_report(result)
     assert "direct synthesis" in text and "local joint angles" in text
     assert f"{result['optimised_max_mm']:.3f}mm" in text
-    assert len(text.splitlines()) == 8
+    # 8 lines of hand accuracy, then a heading and one line per motion type for fast vs exact
+    assert len(text.splitlines()) == 8 + 1 + len(result["fast_vs_exact"])
 
 
 def test_needs_a_hand_family() -> None:
