@@ -18,6 +18,7 @@ from pathlib import Path
 from .app import WorldServer
 from .config import ServerConfig
 from .errors import ConfigError
+from .log import LogRecorder, attach
 
 __all__ = ["build_parser", "load_database", "main", "run"]
 
@@ -41,6 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
                         metavar="S", help="seconds between status lines on stderr (0: none)")
     parser.add_argument("--max-clients", type=int, default=defaults.max_clients, metavar="N",
                         help="most simultaneous connections")
+    parser.add_argument("--log", type=Path, default=None, metavar="DIR",
+                        help="record every spec, join and leave into DIR/world-NNNNNN.mlog "
+                        "(see docs/LOGS.md; replay with avatar-replay)")
     return parser
 
 
@@ -58,9 +62,13 @@ def load_database(path: Path | None) -> bytes:
     return data
 
 
-async def run(config: ServerConfig, database: bytes) -> None:
-    """Serve until SIGINT or SIGTERM, then close cleanly."""
+async def run(config: ServerConfig, database: bytes, log_dir: Path | None = None) -> None:
+    """Serve until SIGINT or SIGTERM, then close cleanly; ``log_dir``: record a log there."""
     server = WorldServer(config, database)
+    recorder = None
+    if log_dir is not None:
+        recorder = LogRecorder(log_dir)
+        attach(server, recorder)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -75,6 +83,8 @@ async def run(config: ServerConfig, database: bytes) -> None:
         print("avatar-server: shutting down", file=sys.stderr, flush=True)
     finally:
         await server.close()
+        if recorder is not None:
+            recorder.close()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.remove_signal_handler(sig)
 
@@ -87,7 +97,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                               status_interval=args.status_interval,
                               max_clients=args.max_clients, db=args.db)
         database = load_database(args.db)
-        asyncio.run(run(config, database))
+        asyncio.run(run(config, database, args.log))
     except (ConfigError, OSError) as exc:
         print(f"avatar-server: error: {exc}", file=sys.stderr)
         return 2

@@ -1,0 +1,251 @@
+"""The message log recorder: every accepted spec, join, leave and tick, appended to disk.
+
+``avatar-server --log DIR`` records the world into ``DIR/world-000001.mlog``,
+``world-000002.mlog``, ... (record codec and byte layout: ``protocol.logfile`` and
+``docs/LOGS.md``).  Records are buffered in memory and written with one ``os.write``
+per tick (:meth:`LogRecorder.flush`, called from the tick loop), without fsync: the
+operating system keeps what was written even if the process is killed with SIGKILL, so
+a crash loses at most the records of the tick in progress.  A power cut may lose more;
+the reader skips a torn tail either way.
+
+Files rotate by size: before a record would take the current file past
+``rotate_bytes``, a new numbered file is started with its own header and a snapshot of
+every avatar's full spec, so each file can also be replayed alone.
+
+:class:`RecordingWorld` wraps the server's :class:`~server.backend.WorldBackend` and
+tells the recorder about everything that passes through it; :func:`attach` installs it
+in a :class:`~server.app.WorldServer` before it starts.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Self
+
+from protocol import Spec, SpecUpdate
+from protocol.logfile import (
+    Header,
+    JoinRecord,
+    LeaveRecord,
+    Record,
+    SnapshotRecord,
+    SpecRecord,
+    TickRecord,
+    encode,
+)
+
+from .backend import WorldBackend
+
+if TYPE_CHECKING:
+    from .app import WorldServer
+
+__all__ = ["DEFAULT_ROTATE_BYTES", "LogRecorder", "RecordingWorld", "attach", "log_files"]
+
+#: Size after which a log file is rotated, bytes.
+DEFAULT_ROTATE_BYTES = 64 << 20
+_NAME = re.compile(r"world-(\d{6,})\.mlog")
+
+
+def log_files(directory: str | os.PathLike[str]) -> list[Path]:
+    """The ``world-NNNNNN.mlog`` files of ``directory`` in sequence order."""
+    found = []
+    for path in Path(directory).iterdir():
+        match = _NAME.fullmatch(path.name)
+        if match and path.is_file():
+            found.append((int(match.group(1)), path))
+    return [path for _, path in sorted(found)]
+
+
+class LogRecorder:
+    """Appends framed log records to numbered files in ``directory``.
+
+    ``rotate_bytes``: a file is rotated before it would exceed this size (a single record
+    larger than that still gets a file of its own).  Nothing is written before
+    :meth:`open`.  A directory that already holds a log is refused (``FileExistsError``):
+    a restarted server has a new clock, and one log must have one timeline.  Not
+    thread-safe: call from the server's event loop.
+    """
+
+    def __init__(self, directory: str | os.PathLike[str],
+                 rotate_bytes: int = DEFAULT_ROTATE_BYTES) -> None:
+        if rotate_bytes < 4096:
+            raise ValueError(f"Expected `rotate_bytes` >= 4096, got {rotate_bytes}")
+        self.directory = Path(directory)
+        self.rotate_bytes = int(rotate_bytes)
+        self.snapshot: Callable[[], list[Spec]] = list
+        self.files: list[Path] = []
+        self.records = 0
+        self.bytes_written = 0
+        self._fd = -1
+        self._size = 0
+        self._buffer: list[bytes] = []
+        self._buffered = 0
+        self._base = 0  # bytes of the current file's header and snapshot
+        self._header: Header | None = None
+        self._clock: Callable[[], float] = time.monotonic
+
+    @property
+    def path(self) -> Path | None:
+        """The file being written, or None before :meth:`open`."""
+        return self.files[-1] if self.files else None
+
+    def open(self, *, world: str, db_hash: bytes, tick_hz: float,
+             clock: Callable[[], float]) -> None:
+        """Start the first file.  ``clock``: server time, seconds (the world's clock);
+        ``db_hash``: SHA-256 (32 bytes) of the served database."""
+        if self._header is not None:
+            raise RuntimeError("LogRecorder.open() called twice")
+        self.directory.mkdir(parents=True, exist_ok=True)
+        existing = log_files(self.directory)
+        if existing:
+            raise FileExistsError(f"{self.directory} already holds a log ({existing[0].name}, "
+                                  f"...); record each server run into its own directory")
+        self._clock = clock
+        self._header = Header(world, bytes(db_hash), float(tick_hz), time.time(), clock(), 0)
+        self._start_file(with_snapshot=False)
+
+    # -------------------------------------------------------------- records
+
+    def spec(self, spec: Spec, at: float | None = None) -> None:
+        """An accepted full spec (placement and text set), received at server time ``at``."""
+        self._append(SpecRecord(self._now(at), spec))
+
+    def join(self, avatar: int, at: float | None = None) -> None:
+        """``avatar`` joined."""
+        self._append(JoinRecord(self._now(at), avatar))
+
+    def leave(self, avatar: int, visible: bool, at: float | None = None) -> None:
+        """``avatar`` left; ``visible``: clients were told (it had a spec)."""
+        self._append(LeaveRecord(self._now(at), avatar, visible))
+
+    def tick(self, published: int, at: float | None = None) -> None:
+        """A tick published ``published`` specs (the ones logged since the last tick)."""
+        self._append(TickRecord(self._now(at), published))
+
+    def _now(self, at: float | None) -> float:
+        return self._clock() if at is None else float(at)
+
+    def _append(self, record: Record) -> None:
+        if self._header is None:
+            raise RuntimeError("LogRecorder.open() first")
+        data = encode(record)
+        if self._size + self._buffered + len(data) > self.rotate_bytes and (
+                self._size + self._buffered > self._base):
+            self.flush()
+            self._start_file(with_snapshot=True)
+        self._buffer.append(data)
+        self._buffered += len(data)
+        self.records += 1
+
+    # ------------------------------------------------------------------- I/O
+
+    def flush(self) -> None:
+        """Write the buffered records with one ``os.write`` (no fsync); once per tick."""
+        if not self._buffer or self._fd < 0:
+            return
+        data = b"".join(self._buffer)
+        self._buffer, self._buffered = [], 0
+        view = memoryview(data)
+        while view:  # os.write may write less than asked (signals, full pipes)
+            n = os.write(self._fd, view)
+            view = view[n:]
+        self._size += len(data)
+        self.bytes_written += len(data)
+
+    def close(self) -> None:
+        """Flush and close the current file (the recorder cannot be reopened)."""
+        self.flush()
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+    def _start_file(self, with_snapshot: bool) -> None:
+        assert self._header is not None
+        if self._fd >= 0:
+            os.close(self._fd)
+        seq = self._header.sequence + 1
+        self._header = Header(self._header.world, self._header.db_hash, self._header.tick_hz,
+                              time.time(), self._clock(), seq)
+        path = self.directory / f"world-{seq:06d}.mlog"
+        # O_EXCL: two servers pointed at one directory must not interleave records.
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_APPEND, 0o644)
+        self.files.append(path)
+        self._size = 0
+        head = encode(self._header)
+        if with_snapshot:
+            head += encode(SnapshotRecord(self._header.server_time, tuple(self.snapshot())))
+        self._base = len(head)
+        self._buffer.insert(0, head)
+        self._buffered += len(head)
+        self.flush()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class RecordingWorld:
+    """A :class:`WorldBackend` that passes every call through and records it.
+
+    ``inner``: the real backend; ``recorder``: an opened :class:`LogRecorder`; ``clock``:
+    server time, seconds.  ``collect_tick`` (called once per tick by the hub) records
+    the tick boundary and flushes the recorder.
+    """
+
+    def __init__(self, inner: WorldBackend, recorder: LogRecorder,
+                 clock: Callable[[], float]) -> None:
+        self.inner = inner
+        self.recorder = recorder
+        self.clock = clock
+        recorder.snapshot = inner.snapshot
+
+    def __len__(self) -> int:
+        return len(self.inner)
+
+    def __contains__(self, avatar: object) -> bool:
+        return avatar in self.inner  # type: ignore[operator]
+
+    def join(self) -> int:
+        avatar = self.inner.join()
+        self.recorder.join(avatar, self.clock())
+        return avatar
+
+    def leave(self, avatar: int) -> bool:
+        visible = self.inner.leave(avatar)
+        self.recorder.leave(avatar, visible, self.clock())
+        return visible
+
+    def apply(self, avatar: int, update: SpecUpdate) -> Spec:
+        spec = self.inner.apply(avatar, update)  # a SpecRejected is not recorded
+        self.recorder.spec(spec, self.clock())
+        return spec
+
+    def collect_tick(self) -> list[Spec]:
+        specs = self.inner.collect_tick()
+        if specs:
+            self.recorder.tick(len(specs), self.clock())
+        self.recorder.flush()
+        return specs
+
+    def snapshot(self) -> list[Spec]:
+        return self.inner.snapshot()
+
+
+def attach(server: WorldServer, recorder: LogRecorder) -> RecordingWorld:
+    """Record ``server``'s world with ``recorder`` (opened here); call before ``start()``.
+
+    Replaces the backend the server and its hub use by a :class:`RecordingWorld`.  The
+    caller closes the recorder after the server (``recorder.close()``).
+    """
+    recorder.open(world=server.config.world, db_hash=server.db_hash,
+                  tick_hz=server.config.tick_hz, clock=server.clock)
+    recording = RecordingWorld(server.world, recorder, server.clock)
+    server.world = recording
+    server.hub.world = recording
+    return recording
