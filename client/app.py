@@ -163,8 +163,8 @@ class World:
         db = self._require_db()
         if isinstance(motion, str):
             return db.index(motion)
-        if not 0 <= int(motion) < len(db.motions):
-            raise ValueError(f"Expected `motion` in 0..{len(db.motions) - 1}, got {motion}")
+        if not 0 <= int(motion) < len(db.names):
+            raise ValueError(f"Expected `motion` in 0..{len(db.names) - 1}, got {motion}")
         return int(motion)
 
     def _require_db(self) -> Database:
@@ -176,15 +176,19 @@ class World:
         """Validated params for ``motion``: the count must match; values are clamped or
         wrapped like the server does, and refused outside an axis with ``edge="error"``.
         None gives mid-range values."""
-        m = self._require_db().motions[motion]
+        db = self._require_db()
+        # Wire order: grid motion types, then path motions (chalkboard, helix).
+        grid = len(db.motions)
+        name, axes = ((db.motions[motion].name, db.motions[motion].grid.axes) if motion < grid
+                      else (db.paths[motion - grid].name, db.paths[motion - grid].axes))
         if params is None:
-            return tuple((a.lo + a.hi) / 2.0 for a in m.grid.axes)
+            return tuple((a.lo + a.hi) / 2.0 for a in axes)
         values = tuple(float(v) for v in params)
-        if len(values) != m.params:
-            raise ValueError(f"Expected {m.params} params for {m.name!r} "
-                             f"({', '.join(m.grid.names)}), got {len(values)}")
+        if len(values) != len(axes):
+            raise ValueError(f"Expected {len(axes)} params for {name!r} "
+                             f"({', '.join(a.name for a in axes)}), got {len(values)}")
         out: list[float] = []
-        for v, a in zip(values, m.grid.axes):
+        for v, a in zip(values, axes):
             if not math.isfinite(v):
                 raise ValueError(f"Expected finite params, got {values}")
             if a.periodic:

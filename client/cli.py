@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import signal
 import sys
@@ -24,6 +25,7 @@ from protocol import Placement
 
 from .app import World, connect
 from .script import Action, parse_script
+from .viewer.cli import add_view_arguments, open_viewer
 
 __all__ = ["build_parser", "main", "run"]
 
@@ -43,6 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=float, default=30.0, help="frames per second")
     p.add_argument("--name", default="", help="display name")
     p.add_argument("--quiet", action="store_true", help="no status line")
+    add_view_arguments(p)
     return p
 
 
@@ -94,6 +97,10 @@ async def run(args: argparse.Namespace) -> dict[str, Any]:
                 motion: str | int = _default_motion(world) if args.motion is None else (
                     int(args.motion) if args.motion.isdigit() else args.motion)
                 world.set_motion(motion, params)
+            views = contextlib.AsyncExitStack()
+            # The viewer shows the poses this loop synthesizes: still one call per frame.
+            viewer = await views.enter_async_context(
+                open_viewer(world, args, fps=args.fps)) if args.view else None
             period = 1.0 / args.fps
             start = time.monotonic()
             end = start + args.duration if args.duration is not None else float("inf")
@@ -115,8 +122,10 @@ async def run(args: argparse.Namespace) -> dict[str, Any]:
                 while pending and pending[0].at <= now - start:
                     _apply(world, pending.pop(0))
                 began = time.perf_counter()
-                world.poses()
+                poses = world.poses()
                 spent = time.perf_counter() - began
+                if viewer is not None:
+                    viewer.publish(poses)
                 frames += 1
                 frame_s += spent
                 frame_max = max(frame_max, spent)
@@ -133,6 +142,7 @@ async def run(args: argparse.Namespace) -> dict[str, Any]:
                     sys.stderr.flush()
                     last_in, last_out, last_t = world.bytes_in, world.bytes_out, now
                     next_status = now + 1.0
+            await views.aclose()
             if not quiet:
                 sys.stderr.write("\n")
             return {

@@ -8,6 +8,7 @@ Subcommands::
     motion-db import-bvh FILE [--scale S] [--frames A:B] (--json | --bvh OUT)
     motion-db demo -o FILE                      the procedural demo database
     motion-db accuracy FILE [--json]            the accuracy report of a database
+    motion-db render FILE MOTION --params a,b -o OUT.png|OUT.gif   pictures (matplotlib)
 
 Errors (bad arguments, unreadable or invalid files) print one line on stderr and exit 2.
 """
@@ -207,32 +208,39 @@ def _cmd_import(args: argparse.Namespace) -> None:
     print(f"{args.bvh}: {out.frame_count} frames, {out.size} joints")
 
 
-def _lazy(module: str, what: str) -> Any:
-    try:
-        return importlib.import_module(f"motion_db.{module}")
-    except ModuleNotFoundError as e:
-        if e.name == f"motion_db.{module}":
-            raise CliError(f"{what} is not available in this build "
-                           f"(module motion_db.{module} is missing)") from None
-        raise
-
-
 def _cmd_demo(args: argparse.Namespace) -> None:
-    db = _lazy("demo", "the demo database").demo_database()
+    from .demo import demo_database  # the actor and builders load only for this command
+
+    db = demo_database()
     digest = archive.save(args.output, db)
-    print(f"{args.output}: {len(db.motions)} motion types, sha256 {digest.hex()}")
+    print(f"{args.output}: {len(db.names)} motion types, sha256 {digest.hex()}")
 
 
 def _cmd_accuracy(args: argparse.Namespace) -> None:
-    module = _lazy("accuracy", "the accuracy report")
+    from .accuracy import format_report, report
+
     db, _ = _load_db(args.file)
-    result = module.report(db)
+    result = report(db)
     if args.json:
         _emit(result)
-    elif isinstance(result, str):
-        print(result)
     else:
-        print(json.dumps(result, indent=2, allow_nan=False))
+        print(format_report(result))
+
+
+def _cmd_render(args: argparse.Namespace) -> None:
+    from .render import render  # matplotlib loads only when a picture is drawn
+
+    db, _ = _load_db(args.file)
+    views = tuple(v for v in args.views.split(",") if v)
+    motion = int(args.motion) if args.motion.isdigit() else args.motion
+    try:
+        result = render(db, motion, _floats(args.params, "--params").tolist(), args.output,
+                        fps=args.fps, duration=args.duration, text=args.text,
+                        frames=args.frames, views=views, sweep=args.sweep)
+    except ModuleNotFoundError as e:
+        raise CliError(str(e)) from None
+    print(f"{args.output}: {result.frames} frames, {result.bytes} bytes, "
+          f"{result.duration:.3f} s of {args.motion!r}")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -273,6 +281,18 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument("file")
     a.add_argument("--json", action="store_true")
     a.set_defaults(run=_cmd_accuracy)
+    r = sub.add_parser("render", help="draw a motion as a PNG strip or a GIF (matplotlib)")
+    r.add_argument("file")
+    r.add_argument("motion")
+    r.add_argument("--params", required=True, help="comma-separated, one per axis")
+    r.add_argument("-o", "--output", required=True, help="OUT.png (strip) or OUT.gif")
+    r.add_argument("--fps", type=_positive, default=12.0, help="GIF frames per second")
+    r.add_argument("--duration", type=_positive, default=None, help="seconds shown")
+    r.add_argument("--frames", type=int, default=None, help="poses in a strip / GIF frames")
+    r.add_argument("--text", default="", help="text to write (chalkboard)")
+    r.add_argument("--views", default="side,top", help="comma-separated: side, front, top")
+    r.add_argument("--sweep", default=None, help="param a static pose family sweeps")
+    r.set_defaults(run=_cmd_render)
     return p
 
 
