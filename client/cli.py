@@ -37,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("url", help="world server, ws://HOST:PORT")
     p.add_argument("--motion", help="motion type name or index (default: first cyclic)")
     p.add_argument("--params", help="comma-separated params, e.g. 0.1,1.2,0.4 (default: mid)")
+    p.add_argument("--text", default=None, help="text to write, for the chalkboard motion")
     p.add_argument("--script", type=Path, help="timed actions, JSON lines (client.script)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="seconds to run once live (default: until Ctrl-C)")
@@ -96,7 +97,7 @@ async def run(args: argparse.Namespace) -> dict[str, Any]:
                 params = [float(v) for v in args.params.split(",")] if args.params else None
                 motion: str | int = _default_motion(world) if args.motion is None else (
                     int(args.motion) if args.motion.isdigit() else args.motion)
-                world.set_motion(motion, params)
+                world.set_motion(motion, params, text=args.text)
             views = contextlib.AsyncExitStack()
             # The viewer shows the poses this loop synthesizes: still one call per frame.
             viewer = await views.enter_async_context(
