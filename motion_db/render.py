@@ -76,7 +76,7 @@ def _axes_of(db: Database, index: int) -> list[Any]:
     return list(db.motions[index].grid.axes)
 
 
-def motion_poses(db: Database, motion: str | int, params: Sequence[float], times: F64,
+def motion_poses(db: Database, motion: str | int, params: Sequence[float] | F64, times: F64,
                  text: str = "", sweep: str | None = None,
                  duration: float | None = None) -> tuple[F64, list[int]]:
     """Positions (n, S, 3) float64 metres, model space, of ``motion`` at ``times`` (n,)
@@ -153,7 +153,7 @@ def render_bytes(db: Database, motion: str | int, params: Sequence[float], fmt: 
         n = frames or 8
         times = np.linspace(0.0, seconds, n)
     else:
-        n = frames or max(1, min(_MAX_FRAMES, int(round(seconds * fps))))
+        n = frames or max(1, min(_MAX_FRAMES, round(seconds * fps)))
         times = np.arange(n) / fps if frames is None else np.linspace(0.0, seconds, n)
     pos, eff = motion_poses(db, index, prm, times, text, sweep, seconds)
     dense_t = np.linspace(0.0, seconds, max(2, min(2000, int(seconds * 60) + 2)))
@@ -238,7 +238,8 @@ def _spaced(xy: F64) -> F64:
     lo, hi = xy[..., 0].min(axis=1), xy[..., 0].max(axis=1)
     step = float((hi - lo).max()) + 0.25
     shift = np.arange(len(xy)) * step - (lo - lo[0])
-    return xy + np.stack((shift, np.zeros_like(shift)), axis=-1)[:, None]
+    out: F64 = xy + np.stack((shift, np.zeros_like(shift)), axis=-1)[:, None]
+    return out
 
 
 def _limits(points: F64, ground: bool) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -300,7 +301,7 @@ def _strip_png(pos: F64, parents: NDArray[np.int_], trace: F64, views: Sequence[
         if overlay:
             for e in range(tr.shape[1]):
                 ax.plot(tr[:, e, 0], tr[:, e, 1], color=_TRACE, lw=1.3, alpha=0.9, zorder=4)
-        ax.add_collection(LineCollection(_bones(xy, parents), colors=np.repeat(colours, per, 0),
+        ax.add_collection(LineCollection(list(_bones(xy, parents)), colors=np.repeat(colours, per, 0),
                                          linewidths=2.0, capstyle="round"))
         ax.scatter(xy[..., 0].ravel(), xy[..., 1].ravel(), s=4,
                    c=np.repeat(colours, pos.shape[1], 0), zorder=3)
@@ -340,7 +341,7 @@ def _animation_gif(pos: F64, parents: NDArray[np.int_], trace: F64, trace_t: F64
         for xy, tr, traces, bones, dots in artists:
             for e, line in enumerate(traces):
                 line.set_data(tr[shown, e, 0], tr[shown, e, 1])
-            bones.set_segments(_bones(xy[k:k + 1], parents))
+            bones.set_segments(list(_bones(xy[k:k + 1], parents)))
             dots.set_offsets(xy[k])
         fig.canvas.draw()
         rgba = np.asarray(fig.canvas.buffer_rgba())
@@ -351,5 +352,5 @@ def _animation_gif(pos: F64, parents: NDArray[np.int_], trace: F64, trace_t: F64
     frames = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
     buf = io.BytesIO()
     frames[0].save(buf, format="GIF", save_all=True, append_images=frames[1:], loop=0,
-                   duration=max(20, int(round(1000.0 / fps))), optimize=True, disposal=1)
+                   duration=max(20, round(1000.0 / fps)), optimize=True, disposal=1)
     return buf.getvalue()

@@ -9,6 +9,7 @@ sample; each node keeps its own durations, which are interpolated too.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import pairwise
 from typing import Literal
 
 import numpy as np
@@ -87,7 +88,7 @@ class MotionType:
             want, ok = expected_ends[self.kind]
             if b != want or not ok:
                 raise ValueError(f"{self.name}: {self.kind} needs boundaries {want}, got {b}")
-        elif len(b) < 2 or b[0] != 0 or b[-1] != t - 1 or any(x >= y for x, y in zip(b, b[1:])):
+        elif len(b) < 2 or b[0] != 0 or b[-1] != t - 1 or any(x >= y for x, y in pairwise(b)):
             raise ValueError(f"{self.name}: boundaries must rise from 0 to T - 1 = {t - 1}, got {b}")
         for e in self.effectors:
             if not 0 <= e < s:
