@@ -1,0 +1,12 @@
+"""``python -m client.loadtest``: the same as the ``avatar-loadtest`` command."""
+
+from __future__ import annotations
+
+import sys
+
+from .cli import main
+
+__all__: list[str] = []
+
+if __name__ == "__main__":
+    sys.exit(main())

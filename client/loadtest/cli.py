@@ -1,0 +1,318 @@
+"""``avatar-loadtest``: size a world server with simulated clients over the real protocol.
+
+    avatar-loadtest [URL | --spawn-server] --clients N --duration S [--behaviour mix]
+                    [--json OUT] [--plot OUT.png] [--processes P] [--synth-share 0.05]
+
+Phases, each bounded in time: (1) with ``--spawn-server``, start ``python -m server`` on
+an ephemeral loopback port (the built-in demo database unless ``--db``); (2) probe: a
+few clients connect with an empty cache (database downloaded) and again with a warm one
+(nothing downloaded), which also gives us the catalogue and the skeleton; (3) ramp:
+``--processes`` workers connect their clients, and behaviours start as each goes LIVE;
+(4) the measurement window of ``--duration`` seconds, with a progress line on stderr;
+(5) stop, merge, report (table; ``--json``, ``--plot``).  Ctrl-C during the ramp or the
+window ends the window early and still writes the report.  Loopback and ``ws://`` only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import hashlib
+import importlib.util
+import math
+import multiprocessing as mp
+import os
+import signal
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+import motion_db
+
+from ..cache import DatabaseCache
+from .behaviour import BEHAVIOURS, assign
+from .metrics import LogHistogram
+from .receiver import fetch_database, parse_url
+from .report import aggregate, format_table, to_json
+from .spawn import SpawnedServer
+from .worker import WorkerConfig, worker_main
+
+__all__ = ["build_parser", "default_processes", "main", "run"]
+
+_LOOPBACK = ("127.0.0.1", "localhost", "::1")
+_PROBES = 3
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``avatar-loadtest``."""
+    p = argparse.ArgumentParser(prog="avatar-loadtest", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("url", nargs="?", help="world server ws://127.0.0.1:PORT (or --spawn-server)")
+    p.add_argument("--spawn-server", action="store_true",
+                   help="start our own avatar-server on an ephemeral loopback port")
+    p.add_argument("--db", type=Path, default=None,
+                   help="database for --spawn-server (default: the built-in demo)")
+    p.add_argument("--clients", type=int, default=100, metavar="N", help="simulated clients")
+    p.add_argument("--duration", type=float, default=30.0, metavar="S",
+                   help="measurement window, seconds (after every client is connected)")
+    p.add_argument("--behaviour", default="mix", choices=("mix", *BEHAVIOURS),
+                   help="what the avatars do (mix: see client.loadtest.behaviour)")
+    p.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the report")
+    p.add_argument("--plot", type=Path, default=None, metavar="PNG",
+                   help="latency and bandwidth over time (needs matplotlib)")
+    p.add_argument("--processes", type=int, default=None, metavar="P",
+                   help="load-generator processes (default: what fits)")
+    p.add_argument("--synth-share", type=float, default=0.05,
+                   help="share of clients that are real synthesizing clients")
+    p.add_argument("--synth-max", type=int, default=4,
+                   help="cap on synthesizing clients (each synthesizes every avatar per "
+                        "frame; on one machine they compete with the receivers)")
+    p.add_argument("--synth-fps", type=float, default=30.0, help="frames/s of synth clients")
+    p.add_argument("--tick-hz", type=float, default=20.0, help="server tick rate (spawned)")
+    p.add_argument("--ramp-timeout", type=float, default=None, metavar="S",
+                   help="longest wait for all clients to connect (default 30 s + N/50 s)")
+    p.add_argument("--server-pid", type=int, default=None,
+                   help="pid of an external server to measure through /proc")
+    p.add_argument("--seed", type=int, default=1, help="behaviour random seed")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    return p
+
+
+def default_processes(clients: int) -> int:
+    """Worker processes for ``clients``: one per ~800 lean clients, at most one per core."""
+    return max(1, min(os.cpu_count() or 1, math.ceil(clients / 800)))
+
+
+async def _probe(url: str) -> tuple[bytes, list[int], list[int], float]:
+    """Database bytes; db bytes of first connects and of warm reconnects; tick rate."""
+    first = [await fetch_database(url, []) for _ in range(_PROBES)]
+    data = first[0].database
+    if data is None:
+        raise ConnectionError("the probe client did not receive the database")
+    digest = hashlib.sha256(data).digest()
+    warm = [await fetch_database(url, [digest]) for _ in range(_PROBES)]
+    errors = [e for c in first + warm for e in c.errors]
+    if errors:
+        raise ConnectionError(f"probe clients failed: {errors[:3]}")
+    assert first[0].welcome is not None
+    return (data, [c.db_bytes for c in first], [c.db_bytes for c in warm],
+            float(first[0].welcome.tick_hz))
+
+
+class _Stop:
+    """Set by SIGINT/SIGTERM: end the window early, still report."""
+
+    def __init__(self) -> None:
+        self.set = False
+
+    def __call__(self, signum: int, frame: object) -> None:
+        self.set = True
+
+
+def _progress(phase: str, rows: dict[int, dict[str, Any]], window: LogHistogram,
+              quiet: bool) -> None:
+    if quiet or not rows:
+        return
+    live = sum(r["live"] for r in rows.values())
+    target = sum(r["target"] for r in rows.values())
+    dt = max(max(r["dt"] for r in rows.values()), 1e-9)
+    msgs = sum(r["messages_in"] for r in rows.values()) / dt
+    rate = sum(r["bytes_in"] for r in rows.values()) / dt
+    errors = sum(r["errors"] for r in rows.values())
+    p99 = window.percentile(99)
+    sys.stderr.write(f"\r{phase} | live {live}/{target} | in {msgs:,.0f} msg/s "
+                     f"{rate / 1e6:.2f} MB/s | p99 {'-' if p99 is None else f'{p99:.1f}'} ms"
+                     f" | errors {errors}   ")
+    sys.stderr.flush()
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Run the load test configured by ``args``; returns the report dict."""
+    stop = _Stop()
+    old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    server: SpawnedServer | None = None
+    tmp = tempfile.TemporaryDirectory(prefix="marionet-loadtest-")
+    try:
+        if args.spawn_server:
+            extra = ["--tick-hz", f"{args.tick_hz:g}", "--status-interval", "1",
+                     "--max-clients", str(max(2500, args.clients + 2 * _PROBES + 64))]
+            if args.db is not None:
+                extra += ["--db", str(args.db)]
+            elif importlib.util.find_spec("motion_db.demo") is None:
+                raise ValueError("no built-in demo database in this install; pass --db FILE")
+            server = SpawnedServer(extra)
+            url = server.start()
+        else:
+            url = args.url
+        host, _, _ = parse_url(url)
+        if host not in _LOOPBACK:
+            raise ValueError(f"the load test talks to loopback only, got host {host!r}")
+        data, first_db, warm_db, tick_hz = asyncio.run(_probe(url))
+        db = motion_db.loads(data)
+        digest = hashlib.sha256(data).digest()
+        DatabaseCache(tmp.name).put(data)  # the synth clients start with a warm cache
+        return _drive(args, stop, server, url, db.catalogue(), db.skeleton.size, digest,
+                      tick_hz, tmp.name, {
+                          "db_bytes_first_connect": sum(first_db) / len(first_db),
+                          "db_bytes_reconnect": sum(warm_db) / len(warm_db),
+                          "db_size": len(data), "url": url})
+    finally:
+        if server is not None:
+            server.stop()
+        tmp.cleanup()
+        for s, handler in old.items():
+            signal.signal(s, handler)
+
+
+def _drive(args: argparse.Namespace, stop: _Stop, server: SpawnedServer | None, url: str,
+           catalogue: list[dict[str, Any]], segments: int, digest: bytes, tick_hz: float,
+           cache_dir: str, extra: dict[str, Any]) -> dict[str, Any]:
+    n = args.clients
+    synth = min(args.synth_max, round(n * args.synth_share)) if n > 1 else 0
+    kinds = assign(n - synth, args.behaviour, args.seed)
+    procs = args.processes or default_processes(n)
+    procs = max(1, min(procs, max(n, 1)))
+    ctx = mp.get_context("spawn")
+    pipes: list[Connection] = []
+    workers = []
+    lo = 0
+    for w in range(procs):
+        hi = lo + (len(kinds) - lo) // (procs - w)
+        cfg = WorkerConfig(url, tuple(kinds[lo:hi]), lo, tuple(catalogue), digest, args.seed,
+                           synth=synth // procs + (1 if w < synth % procs else 0),
+                           synth_fps=args.synth_fps, cache_dir=cache_dir,
+                           max_run_s=args.duration + 600.0 + n / 10.0)
+        parent, child = ctx.Pipe()
+        proc = ctx.Process(target=worker_main, args=(cfg, child), daemon=True)
+        proc.start()
+        child.close()
+        pipes.append(parent)
+        workers.append(proc)
+        lo = hi
+    pid = args.server_pid or (server.pid if server is not None else None)
+    from .spawn import proc_sample
+    rows: dict[int, dict[str, Any]] = {}
+    finals: list[dict[str, Any]] = []
+    crashes: list[str] = []
+    series: list[dict[str, Any]] = []
+    ramp_limit = time.monotonic() + (args.ramp_timeout or 30.0 + n / 50.0)
+    started_at: float | None = None
+    cpu0 = None
+    status0 = len(server.status) if server is not None else 0
+    last_row = time.monotonic()
+    try:
+        while not stop.set:
+            for i, conn in enumerate(pipes):
+                while conn.poll(0):
+                    msg = conn.recv()
+                    if msg["type"] == "progress":
+                        rows[i] = msg
+                    elif msg["type"] == "crash":
+                        crashes.append(msg["error"])
+            if crashes:
+                break
+            now = time.monotonic()
+            if started_at is None:
+                connected = sum(r["connected"] for r in rows.values()) if len(rows) == procs \
+                    else -1
+                if connected >= len(kinds) or now > ramp_limit:
+                    time.sleep(1.0)  # let the last clients' snapshots settle
+                    for conn in pipes:
+                        conn.send("start")
+                    started_at = time.monotonic()
+                    cpu0 = proc_sample(pid) if pid else None
+                    status0 = len(server.status) if server is not None else 0
+            elif now - started_at >= args.duration:
+                break
+            if now - last_row >= 1.0 and rows:
+                window = LogHistogram()
+                for r in rows.values():
+                    window.merge(LogHistogram.from_counts(r["latency"], r["latency_max"]))
+                phase = "ramp" if started_at is None else \
+                    f"run {max(now - started_at, 0.0):.0f}/{args.duration:g} s"
+                _progress(phase, rows, window, args.quiet)
+                if started_at is not None:
+                    dt = max(max(r["dt"] for r in rows.values()), 1e-9)
+                    series.append({
+                        "t": now - started_at,
+                        "bytes_in_per_s": sum(r["bytes_in"] for r in rows.values()) / dt,
+                        "messages_in_per_s": sum(r["messages_in"] for r in rows.values()) / dt,
+                        "p50": window.percentile(50), "p95": window.percentile(95),
+                        "p99": window.percentile(99),
+                        "max": window.max_ms if window.total else None})
+                last_row = now
+            time.sleep(0.1)
+        cpu1 = proc_sample(pid) if pid else None
+        for conn in pipes:
+            try:
+                conn.send("stop")
+            except (BrokenPipeError, OSError):
+                pass
+        deadline = time.monotonic() + 30.0
+        pending = set(range(len(pipes)))
+        while pending and time.monotonic() < deadline:
+            for i in list(pending):
+                try:
+                    if pipes[i].poll(0.05):
+                        msg = pipes[i].recv()
+                        if msg["type"] == "final":
+                            finals.append(msg)
+                            pending.discard(i)
+                        elif msg["type"] == "crash":
+                            crashes.append(msg["error"])
+                            pending.discard(i)
+                except (EOFError, OSError):
+                    pending.discard(i)
+    finally:
+        for proc in workers:
+            proc.join(10.0)
+            if proc.is_alive():
+                proc.terminate()
+    if not args.quiet:
+        sys.stderr.write("\n")
+    if server is not None:
+        extra["server_status"] = server.status[status0:]
+        window = [s for s in server.status[status0:]]
+        if window:
+            extra["server_tick_mean_ms"] = sum(s["tick_mean_ms"] for s in window) / len(window)
+            extra["server_tick_max_ms"] = max(s["tick_max_ms"] for s in window)
+            extra["server_ticks_skipped"] = sum(s["skipped"] for s in window)
+            extra["server_rejected"] = sum(s["rejected"] for s in window)
+    if cpu0 is not None and cpu1 is not None:
+        extra["server_cpu_percent"] = 100.0 * (cpu1.cpu_s - cpu0.cpu_s) / max(
+            cpu1.at - cpu0.at, 1e-9)
+        extra["server_rss_mb"] = cpu1.hwm_mb
+    extra["worker_crashes"] = crashes
+    extra["interrupted"] = stop.set
+    extra["series"] = series
+    report = aggregate(finals, tick_hz=tick_hz, segments=segments, extra=extra)
+    report["errors"] += len(crashes)
+    return report
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``avatar-loadtest``; returns the exit status (1 if any error)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if bool(args.url) == bool(args.spawn_server):
+        parser.error("give a server URL or --spawn-server (one of them)")
+    if args.clients < 1 or not args.duration > 0 or not 0 <= args.synth_share <= 1:
+        parser.error("need --clients >= 1, --duration > 0, 0 <= --synth-share <= 1")
+    if args.plot is not None and importlib.util.find_spec("matplotlib") is None:
+        parser.error("--plot needs matplotlib: pip install 'marionet[plot]'")
+    try:
+        report = run(args)
+    except (ConnectionError, ValueError, RuntimeError, OSError) as exc:
+        print(f"avatar-loadtest: error: {exc}", file=sys.stderr)
+        return 2
+    print(format_table(report))
+    if args.json is not None:
+        args.json.write_text(to_json(report), encoding="utf-8")
+    if args.plot is not None:
+        from .plot import plot_report
+        plot_report(report, args.plot)
+    return 1 if report["errors"] or report["disconnects"] else 0
