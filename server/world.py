@@ -20,8 +20,9 @@ Decisions a client can rely on:
   within float16 quantisation of a bound count as on it.  The relayed values are
   exactly representable as float16 and inside the allowed range, so every client
   receives the very value the server checked.
-* ``t0`` may be at most 60 s from server time; it is unwrapped from the wire's
-  u32 milliseconds against the server clock.
+* ``t0`` may be at most 60 s ahead of server time; any earlier time is fine (a walk
+  started ten minutes ago and re-placed now keeps its phase by keeping its t0). It
+  is unwrapped from the wire's u32 milliseconds against the server clock.
 """
 
 from __future__ import annotations
@@ -251,9 +252,9 @@ class World:
         t0 = unwrap_time(wire_t0, now)
         if t0 < 0.0:  # near time zero, "nearest" may be before the world began
             t0 = wire_t0
-        if abs(t0 - now) > MAX_T0_OFFSET_S:
+        if t0 - now > MAX_T0_OFFSET_S:
             raise SpecRejected("bad_field", "t0",
-                               f"{t0:.3f} s is more than {MAX_T0_OFFSET_S:g} s from "
+                               f"{t0:.3f} s is more than {MAX_T0_OFFSET_S:g} s ahead of "
                                f"server time {now:.3f} s")
         return t0
 

@@ -135,8 +135,9 @@ def test_t0_window_and_wrap(catalogue: list[dict[str, Any]]) -> None:
     a = world.join()
     assert world.apply(a, update(1, 0.0, t0=159.0)).t0 == 159.0
     err = rejected(world, a, update(1, 0.0, t0=161.0))
-    assert err.field == "t0" and "60 s" in err.message
-    assert rejected(world, a, update(1, 0.0, t0=39.0)).field == "t0"
+    assert err.field == "t0" and "60 s ahead" in err.message
+    # A motion that started long ago keeps its t0 (its phase) when re-placed.
+    assert world.apply(a, update(1, 0.0, t0=2.0)).t0 == 2.0
     # After the u32 ms wire time wrapped, t0 is unwrapped against the server clock.
     clock.now = TIME_WRAP_S + 5.0
     assert world.apply(a, update(1, 0.0, t0=4.5)).t0 == pytest.approx(TIME_WRAP_S + 4.5)
