@@ -27,8 +27,9 @@ Decisions a client can rely on:
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -75,6 +76,12 @@ class MotionRule:
     slack: NDArray[np.float64]
     mode: NDArray[np.int8]
     text_max: int
+    # lo, hi, low, high, slack, mode as plain float tuples, for the per-message check.
+    _scalars: tuple[tuple[float, ...], ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_scalars", tuple(tuple(float(x) for x in a) for a in (
+            self.lo, self.hi, self.low, self.high, self.slack, self.mode)))
 
     @classmethod
     def from_entry(cls, entry: Mapping[str, Any]) -> MotionRule:
@@ -123,17 +130,22 @@ class MotionRule:
             )
         if not p:
             return ()
-        v = np.asarray(values, dtype=np.float64)
-        periodic = self.mode == _PERIODIC
-        outside = ~periodic & ((v < self.low - self.slack) | (v > self.high + self.slack))
-        refused = outside & (self.mode != _CLAMP)
-        if refused.any():
-            i = int(np.argmax(refused))
-            raise SpecRejected("bad_field", f"params[{i}]", self._range_message(i, float(v[i])))
-        period = self.hi - self.lo
-        wrapped = self.lo + np.mod(v - self.lo, period)
-        v = np.where(periodic, wrapped, np.clip(v, self.low, self.high))
-        return tuple(float(x) for x in self._inside_f16(v, periodic))
+        # Plain floats: p <= 8 values per message, where numpy's per-call cost dominates.
+        lo, hi, low, high, slack, mode = self._scalars
+        out: list[float] = []
+        for i, v in enumerate(values):
+            m = mode[i]
+            if m == _PERIODIC:
+                period = hi[i] - lo[i]
+                v = lo[i] + (v - lo[i]) % period
+                out.append(_f16_inside(v, lo[i], hi[i], upper_open=True))
+                continue
+            if (v < low[i] - slack[i] or v > high[i] + slack[i]) and m != _CLAMP:
+                raise SpecRejected("bad_field", f"params[{i}]", self._range_message(i, v))
+            v = min(max(v, low[i]), high[i])
+            out.append(_f16_inside(v, low[i], high[i], upper_open=False))
+        return tuple(out)
+
 
     def _range_message(self, i: int, value: float) -> str:
         unit = f" {self.units[i]}" if self.units[i] else ""
@@ -142,15 +154,38 @@ class MotionRule:
         return (f"{self.name} axis {self.axes[i]!r} = {value:g} is outside "
                 f"{how}[{low:g}, {high:g}]{unit}")
 
-    def _inside_f16(self, v: NDArray[np.float64], periodic: NDArray[np.bool_]) -> NDArray[np.float64]:
-        # The wire rounds params to float16; round here, then step one ulp inwards
-        # wherever rounding crossed a bound, so clients get exactly what we checked.
-        q = v.astype(np.float16)
-        over = np.where(periodic, q >= self.hi, q > self.high)
-        q = np.where(over, np.nextafter(q, np.float16(-np.inf)), q)
-        under = q < self.low
-        q = np.where(under, np.nextafter(q, np.float16(np.inf)), q)
-        return q.astype(np.float64)
+
+_F16 = struct.Struct("<e")
+_U16 = struct.Struct("<H")
+
+
+def _f16(value: float) -> float:
+    """``value`` rounded to the nearest float16, as the wire carries it."""
+    return float(_F16.unpack(_F16.pack(value))[0])
+
+
+def _f16_step(value: float, up: bool) -> float:
+    """The float16 next to ``value`` (itself a float16) towards +inf or -inf."""
+    bits = _U16.unpack(_F16.pack(value))[0]
+    negative = bits & 0x8000
+    if value == 0.0:
+        bits = 0x0001 if up else 0x8001
+    elif (not negative) == up:
+        bits += 1
+    else:
+        bits -= 1
+    return float(_F16.unpack(_U16.pack(bits))[0])
+
+
+def _f16_inside(value: float, low: float, high: float, upper_open: bool) -> float:
+    # The wire rounds params to float16; round here, then step one ulp inwards wherever
+    # rounding crossed a bound, so clients get exactly the value we checked.
+    q = _f16(value)
+    if q >= high if upper_open else q > high:
+        q = _f16_step(q, up=False)
+    if q < low:
+        q = _f16_step(q, up=True)
+    return q
 
 
 def _rules(catalogue: Sequence[Mapping[str, Any]]) -> tuple[MotionRule, ...]:
