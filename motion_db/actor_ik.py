@@ -4,6 +4,12 @@ Every pose the actor records is built as local joint rotations plus a root posit
 then run through ``synthesis.kinematics.forward``, so it is an exact rigid hierarchy with
 the skeleton's limb lengths. The limbs (arms, legs) are solved in closed form here:
 law of cosines for the hinge, a pole vector for the swivel of the elbow or knee.
+
+A fixed pole degenerates wherever the limb points along it (the bend plane turns half a
+turn for a millimetre of goal travel), so an arm that reaches over a wide range of
+directions takes its pole from :func:`carried_pole`: a bend direction set once for a
+reference direction and carried along with the limb by the shortest rotation, which is a
+smooth function of the limb's direction everywhere except exactly opposite the reference.
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ from synthesis.skeleton import Skeleton
 
 from .actor_skeleton import Limb, compose, rot
 
-__all__ = ["LimbGoal", "look_locals", "place_limbs", "two_bone"]
+__all__ = ["LimbGoal", "carried_pole", "look_locals", "place_limbs", "two_bone"]
 
 Array = NDArray[np.floating]
 
@@ -65,6 +71,30 @@ def two_bone(root: Array, target: Array, lengths: tuple[float, float],
     v = _unit(dc * dhat - l1 * u)
     h = _unit(np.cross(n, dhat))
     return u, v, h
+
+
+def carried_pole(direction: Array, reference: Array, bend: Array, side: Array,
+                 swivel: Array) -> Array:
+    """Smooth bend directions (N, 3) for a limb pointing along ``direction``.
+
+    direction: (N, 3) model space, root -> goal of the limb (any length but not zero).
+    reference: (3,) unit, a limb direction where the bend is known; keep it well away from
+        minus every ``direction`` (the one place this is singular).
+    bend, side: (3,) unit, perpendicular to ``reference`` and to each other: the bend at
+        the reference for swivel 0 and for swivel pi / 2.
+    swivel: (N,) radians, the turn of the bend from ``bend`` toward ``side``.
+    Returns unit vectors (N, 3), model space, perpendicular to ``direction``: the swivelled
+    reference bend carried along by the shortest rotation taking ``reference`` to
+    ``direction`` (C-infinity in both ``direction`` and ``swivel``).
+    """
+    d = _unit(direction)
+    c = np.sum(d * reference, axis=-1, keepdims=True)
+    k = np.cross(reference, d)
+    p = np.cos(swivel)[:, None] * bend + np.sin(swivel)[:, None] * side
+    # Rodrigues' formula for the minimal rotation, with sin and 1 - cos folded into k.
+    kp = np.sum(k * p, axis=-1, keepdims=True)
+    carried = c * p + np.cross(k, p) + k * kp / (1.0 + c)
+    return _unit(carried)
 
 
 def _frame_rotation(axis: Array, hinge: Array, rest_hinge: Array) -> Array:

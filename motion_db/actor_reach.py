@@ -5,7 +5,9 @@ hips drop and move back and the spine flexes forward; for a far target the chest
 and turns toward it and the clavicle protracts; the other arm swings back and out for
 balance, and the head looks at the target. These are smooth heuristics of the target
 (what a person does), followed by exact two-bone IK of the arm, so the fingertip lands on
-the target within float precision whenever the arm can reach it.
+the target within float precision whenever the arm can reach it. The elbow's swivel is a
+smooth function of the target (``actor_ik.carried_pole``: down and back for a low hand,
+turning out as the hand rises), so neighbouring targets give neighbouring poses.
 
 Every posture term is scaled by a weight in [0, 1]: 0 is the rest pose (standing, arms
 hanging with relaxed elbows), 1 the full reaching posture. Reach motions blend it in time.
@@ -23,7 +25,7 @@ from synthesis import quaternion as quat
 from synthesis.pose import Pose
 from synthesis.skeleton import Skeleton
 
-from .actor_ik import LimbGoal, place_limbs
+from .actor_ik import LimbGoal, carried_pole, place_limbs
 from .actor_skeleton import actor_skeleton, arm, compose, euler_yxz, leg, rest_root_height, rot
 
 __all__ = ["reach_pose", "rest_pose", "skeleton", "weighted_reach"]
@@ -35,6 +37,15 @@ _REST_KNEE_DROP = 0.006  # metres the hips sit below straight-leg height: soft k
 # Lean further forward until the target is within this fraction of the arm's length, so the
 # elbow never has to lock; chosen above the relaxed rest arm (0.722 of 0.73 m).
 _COMFORT = 0.992
+# The arm's swivel (carried_pole): at the reference direction, forward and 30 deg down (in
+# the sagittal plane, so the rest arm's bend stays exactly there), the elbow bends straight
+# back and down; every shoulder -> hand direction of the hand box and the reaches is within
+# 90 deg of it, far from the singular opposite (up and back).
+_ARM_REFERENCE = np.array([0.0, -0.5, np.sqrt(0.75)])
+_ARM_BEND = np.array([0.0, -np.sqrt(0.75), -0.5])
+# Swivel out, radians per metre of target height (times the posture weight): the elbow
+# turns further out as the hand rises, as a person's does (0.36 rad at 0.6 m, 0.96 at 1.6).
+_SWIVEL_RISE = 0.6
 _ANKLES = np.array([[0.09, 0.08, 0.0], [-0.09, 0.08, 0.0]])  # left, right; model space
 
 
@@ -132,8 +143,10 @@ def weighted_reach(targets: Array, weight: Array, side: str) -> Pose:
         flex = np.minimum(flex + np.clip(excess / 0.5, 0.0, 0.3), 1.3)
     local, root = _body(sk, p, flex, side)
     hips = local[:, 0]
-    w = weight[:, None]
-    pole = (1.0 - w) * np.array([0.0, 0.0, -1.0]) + w * np.array([0.5 * s, -0.45, -0.75])
+    shoulder = kinematics.forward(sk, local, root).positions[:, lb.upper]
+    swivel = weight * _SWIVEL_RISE * targets[:, 1]
+    pole = carried_pole(targets - shoulder, _ARM_REFERENCE, _ARM_BEND,
+                        np.array([s, 0.0, 0.0]), swivel)
     goals = [LimbGoal(lb, targets, pole)] + _leg_goals(sk, n, hips)
     return place_limbs(sk, local, root, goals, look=(targets, weight))
 

@@ -64,12 +64,10 @@ F64 = NDArray[np.float64]
 
 DEMO_SEED = 0
 MOTION_NAMES = ("hand", "pedal", "walk", "reach", "chalkboard", "helix")
-# The hand grid: 0.1 m spacing in x, one node per recorded line (y) and plane (z). The top
-# line (y = 1.6 m) is left out: there the actor's elbow flips between neighbouring samples
-# when the hand is high and close (z <= 0.35 m), so no interpolation between them is a pose.
-HAND_AXES = (Axis("x", -0.3, 0.4, 8, unit="m"), Axis("y", 0.6, 1.35, 4, unit="m"),
+# The hand grid: 0.1 m spacing in x, one node per recorded line (y, all five: the actor's
+# elbow swivel is smooth over the whole box) and plane (z).
+HAND_AXES = (Axis("x", -0.3, 0.4, 8, unit="m"), Axis("y", 0.6, 1.6, 5, unit="m"),
              Axis("z", 0.25, 0.55, 4, unit="m"))
-_HAND_LINES = 4  # the recorded lines (from the bottom) that the grid uses
 _PEDAL_ANGLES = 8
 _WALK_SAMPLES = 32
 _WALK_BLEND = 0.1     # fraction of the cycle cross-faded; the takes hold ~1.12 cycles
@@ -91,19 +89,17 @@ def _residual_metadata(res: ResampleResult) -> dict[str, str]:
 def _hand(rec: DemoRecordings, effector: int) -> MotionType:
     h = rec.hand
     grid = Grid(HAND_AXES)
-    use = h.line < _HAND_LINES
     # Lines (samples along x) within planes; labels: line in its plane, plane.
-    res = resample_lines(h.params[use], h.poses.positions[use, None],
-                         h.poses.orientations[use, None], grid,
-                         groups=np.stack((h.line[use], h.plane[use]), axis=-1),
+    res = resample_lines(h.params, h.poses.positions[:, None], h.poses.orientations[:, None],
+                         grid, groups=np.stack((h.line, h.plane), axis=-1),
                          order=("x", "y", "z"))
     g = grid.shape
-    meta = {"source": "actor.record_hand_planes: 4 planes x 5 lines x 10 samples; the lower "
-                      f"{_HAND_LINES} lines used (the elbow flips on the top one)",
+    meta = {"source": "actor.record_hand_planes: 4 planes x 5 lines x 10 samples",
             "params": "right fingertip position, metres, model space",
             "resampling": "resample_lines: along x, then y, then z", **_residual_metadata(res)}
     return MotionType("hand", "pose", grid, res.positions, res.orientations,
-                      np.zeros(g + (0,), np.float32), (0,), np.zeros(g + (3,), np.float32), (effector,), meta)
+                      np.zeros(g + (0,), np.float32), (0,), np.zeros(g + (3,), np.float32),
+                      (effector,), meta)
 
 
 def _pedal(rec: DemoRecordings, feet: tuple[int, int]) -> MotionType:
@@ -124,7 +120,8 @@ def _pedal(rec: DemoRecordings, feet: tuple[int, int]) -> MotionType:
             "resampling": "resample_lines: around the angle, then r, then x",
             **_residual_metadata(res)}
     return MotionType("pedal", "pose", grid, res.positions, res.orientations,
-                      np.zeros(g + (0,), np.float32), (0,), np.zeros(g + (3,), np.float32), feet, meta)
+                      np.zeros(g + (0,), np.float32), (0,), np.zeros(g + (3,), np.float32),
+                      feet, meta)
 
 
 def _walk(rec: DemoRecordings, feet: tuple[int, int]) -> MotionType:
@@ -182,7 +179,8 @@ def _reach(rec: DemoRecordings, effector: int) -> MotionType:
             "alignment": f"split_segments: {counts[0]} + {counts[1]} samples",
             "resampling": "resample_lines: along x, then y, then z", **_residual_metadata(res)}
     return MotionType("reach", "segmented", grid, res.positions, res.orientations,
-                      res.scalars["durations"], bounds, np.zeros(g + (3,), np.float32), (effector,), meta)
+                      res.scalars["durations"], bounds, np.zeros(g + (3,), np.float32),
+                      (effector,), meta)
 
 
 def _resample_stroke(points: F64, step: float) -> F64:

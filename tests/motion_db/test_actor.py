@@ -7,6 +7,7 @@ import pytest
 
 from motion_db import actor
 from motion_db.actor_capture import POSITION_NOISE
+from motion_db.actor_ik import carried_pole
 from motion_db.actor_walk import gait_cycle, walk_poses
 from motion_db.alphabet import MAX_STEP
 from synthesis import kinematics
@@ -43,7 +44,8 @@ def knee_flexion(pose: Pose, side: str) -> np.ndarray:
     p = pose.positions
     thigh = p[..., IX(side + "Leg"), :] - p[..., IX(side + "UpLeg"), :]
     shin = p[..., IX(side + "Foot"), :] - p[..., IX(side + "Leg"), :]
-    cos = np.sum(thigh * shin, axis=-1) / np.linalg.norm(thigh, axis=-1) / np.linalg.norm(shin, axis=-1)
+    cos = (np.sum(thigh * shin, axis=-1) / np.linalg.norm(thigh, axis=-1)
+           / np.linalg.norm(shin, axis=-1))
     return np.asarray(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
@@ -155,6 +157,75 @@ def test_unreachable_target_points_the_arm_at_it() -> None:
     d = (tip - shoulder) / np.linalg.norm(tip - shoulder)
     aim = (target - shoulder) / np.linalg.norm(target - shoulder)
     assert d @ aim > 0.999
+
+
+def _elbow_and_hand(targets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Elbow, fingertip and the elbow's bend direction (unit, perpendicular to the
+    shoulder -> fingertip line) of ``reach_pose(targets)``."""
+    p = actor.reach_pose(targets).positions
+    shoulder, elbow, tip = p[..., IX("RightArm"), :], p[..., IX("RightForeArm"), :], p[..., HAND, :]
+    d = (tip - shoulder) / np.linalg.norm(tip - shoulder, axis=-1, keepdims=True)
+    off = elbow - shoulder
+    n = off - np.sum(off * d, axis=-1, keepdims=True) * d
+    return elbow, tip, n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
+def test_elbow_follows_the_hand_smoothly_over_the_whole_box() -> None:
+    # Every target of the hand box (x -0.33..0.43, y 0.6..1.6, z 0.25..0.55) and of the
+    # reach goals (x from -0.4), 2 cm apart: a flip of the elbow's swivel shows as an elbow
+    # step many times the hand's (it was 20x for a high, close hand).
+    grid = np.mgrid[-0.4:0.431:0.02, 0.6:1.601:0.02, 0.25:0.551:0.02]
+    targets = np.moveaxis(grid, 0, -1)
+    elbow, tip, bend = _elbow_and_hand(targets)
+    np.testing.assert_allclose(tip, targets, atol=1e-6)
+    for axis in range(3):
+        step_elbow = np.linalg.norm(np.diff(elbow, axis=axis), axis=-1)
+        step_hand = np.linalg.norm(np.diff(tip, axis=axis), axis=-1)
+        assert np.max(step_elbow / step_hand) < 3.0, axis
+    # The elbow bends down (and out), never up over the shoulder-hand line.
+    assert bend[..., 1].max() < -0.1
+
+
+def test_high_close_hand_keeps_its_elbow() -> None:
+    # The colleague's repro: 1 cm steps along a high line close to the chest.
+    x = np.linspace(-0.33, 0.43, 77)
+    targets = np.stack((x, np.full_like(x, 1.55), np.full_like(x, 0.25)), axis=-1)
+    elbow, _, _ = _elbow_and_hand(targets)
+    assert np.linalg.norm(np.diff(elbow, axis=0), axis=-1).max() < 0.025
+
+
+def test_elbow_moves_smoothly_through_every_recorded_reach(
+        exact: actor.DemoRecordings) -> None:
+    fa = IX("RightForeArm")
+    for r in exact.reaches + tuple(exact.alphabet.values()):
+        dt = np.diff(r.times)
+        p = r.poses.positions
+        elbow = np.linalg.norm(np.diff(p[:, fa], axis=0), axis=-1) / dt
+        hand = np.linalg.norm(np.diff(p[:, HAND], axis=0), axis=-1) / dt
+        assert elbow.max() < 1.5 * hand.max()
+
+
+def test_carried_pole_is_a_smooth_perpendicular_bend() -> None:
+    ref = np.array([0.0, -0.5, np.sqrt(0.75)])
+    bend = np.array([0.0, -np.sqrt(0.75), -0.5])
+    side = np.array([-1.0, 0.0, 0.0])
+    # At the reference direction the pole is the swivelled bend itself.
+    at_ref = carried_pole(np.array([ref, 2.0 * ref]), ref, bend, side, np.array([0.0, np.pi / 2]))
+    np.testing.assert_allclose(at_ref, [bend, side], atol=1e-12)
+    rng = np.random.default_rng(5)
+    d = rng.normal(size=(2000, 3))
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    d = d[d @ ref > -0.5]                          # within 120 deg of the reference
+    swivel = rng.uniform(-1.0, 1.0, d.shape[0])
+    pole = carried_pole(d, ref, bend, side, swivel)
+    np.testing.assert_allclose(np.linalg.norm(pole, axis=-1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(np.sum(pole * d, axis=-1), 0.0, atol=1e-12)
+    # Lipschitz in the direction and the swivel: no flips anywhere in that cone.
+    h = 1e-4
+    kick = rng.normal(size=d.shape)
+    moved = carried_pole(d + h * kick / np.linalg.norm(kick, axis=-1, keepdims=True), ref,
+                         bend, side, swivel + h)
+    assert np.linalg.norm(moved - pole, axis=-1).max() < 10.0 * h
 
 
 @pytest.mark.parametrize("bad, message", [

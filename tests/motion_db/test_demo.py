@@ -92,16 +92,24 @@ def test_identical_bytes_in_separate_processes() -> None:
 def test_hand_grid_reproduces_the_recorded_examples(db: Database) -> None:
     hand = db.motion("hand")
     meta = hand.metadata
-    # Over all segments (the elbow moves most between neighbouring samples) ...
+    # Over all segments (the head, which looks at the hand, and the arms move most) ...
     assert float(meta["residual.position_max_mm"]) < 40.0
     assert float(meta["residual.position_mean_mm"]) < 5.0
-    assert int(meta["residual.outside"]) < 100
-    # ... and at the effector, synthesis at the examples' own parameters hits them.
+    # All five lines of all four planes are used (the grid's y runs to the top line).
     rec = record_demo(0).hand
+    assert rec.params.shape[0] == 200
+    assert hand.grid.shape == (8, 5, 4)
+    assert hand.grid.axes[1].lo == pytest.approx(0.6) and hand.grid.axes[1].hi == pytest.approx(1.6)
     lo = np.array([a.lo for a in hand.grid.axes])
     hi = np.array([a.hi for a in hand.grid.axes])
     inside = np.all((rec.params >= lo) & (rec.params <= hi), axis=1)
-    assert inside.sum() > 50
+    assert int(meta["residual.outside"]) == np.count_nonzero(~inside)
+    # Examples are left out only for the lines' x overshoot (3 cm past each end) or for
+    # capture noise on the boundary lines and planes, never for being far off the box.
+    gap = np.maximum(np.maximum(lo - rec.params, rec.params - hi), 0.0)
+    assert gap[:, 0].max() < 0.035 and gap[:, 1:].max() < 0.01
+    assert inside.sum() > 80
+    # ... and at the effector, synthesis at the examples' own parameters hits them.
     pose = synthesize_pose(hand, rec.params[inside])
     e = hand.effectors[0]
     err = np.linalg.norm(pose.positions[:, e] - rec.poses.positions[inside, e], axis=-1)
