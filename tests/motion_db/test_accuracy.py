@@ -38,9 +38,11 @@ def test_measured_errors_meet_the_targets(result: dict[str, float]) -> None:
     assert result["enforced_mean_cm"] > result["direct_mean_cm"]
     assert result["optimised_mean_mm"] / 10 < result["enforced_mean_cm"]
     assert 0 < result["iterations_mean"] <= 10
-    # The hybrid representation beats blending local joint angles (the paper's claim).
-    assert result["joint_angle_mean_cm"] > result["direct_mean_cm"]
-    assert result["joint_angle_max_cm"] > result["direct_max_cm"]
+    # The hybrid representation beats blending local joint angles (the paper's claim),
+    # even after enforcement restored its limb lengths (which joint angles keep by
+    # construction): the fair comparison, as both poses then have rigid limbs.
+    assert result["joint_angle_mean_cm"] > result["enforced_mean_cm"]
+    assert result["joint_angle_max_cm"] > result["enforced_max_cm"]
 
 
 def test_deterministic_and_seeded(result: dict[str, float]) -> None:
