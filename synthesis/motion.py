@@ -23,7 +23,8 @@ MotionKind = Literal["pose", "cyclic", "segmented"]
 
 
 def _frozen(a: ArrayLike, dtype: type) -> NDArray[np.floating]:
-    arr: NDArray[np.floating] = np.ascontiguousarray(a, dtype=dtype)
+    # A copy: freezing the caller's own array would make *their* array read-only.
+    arr: NDArray[np.floating] = np.array(a, dtype=dtype, order="C", copy=True)
     arr.setflags(write=False)
     return arr
 
@@ -90,6 +91,15 @@ class MotionType:
                 raise ValueError(f"{self.name}: {self.kind} needs boundaries {want}, got {b}")
         elif len(b) < 2 or b[0] != 0 or b[-1] != t - 1 or any(x >= y for x, y in pairwise(b)):
             raise ValueError(f"{self.name}: boundaries must rise from 0 to T - 1 = {t - 1}, got {b}")
+        for name, value in (("positions", pos), ("orientations", ori), ("durations", dur),
+                            ("displacement", disp)):
+            if not np.all(np.isfinite(value)):
+                raise ValueError(f"{self.name}: expected `{name}` to be finite")
+        norms = np.linalg.norm(ori, axis=-1)
+        if ori.size and not np.all(np.abs(norms - 1.0) < 1e-3):
+            worst = float(np.max(np.abs(norms - 1.0)))
+            raise ValueError(
+                f"{self.name}: expected unit quaternions in `orientations`, |norm - 1| = {worst:g}")
         for e in self.effectors:
             if not 0 <= e < s:
                 raise ValueError(f"{self.name}: effector {e} outside 0..{s - 1}")

@@ -31,3 +31,25 @@ def test_lerp_checks_component_counts() -> None:
     with pytest.raises(ValueError, match="same C"):
         synthesis.lerp(np.zeros(3), np.zeros(4), 0.5)
     np.testing.assert_allclose(synthesis.lerp([0, 0, 0], [2, 4, 6], 0.25), [0.5, 1, 1.5])
+
+
+def _pose_family(positions: np.ndarray, orientations: np.ndarray) -> synthesis.MotionType:
+    grid = synthesis.Grid((synthesis.Axis("x", 0.0, 1.0, 2),))
+    return synthesis.MotionType("m", "pose", grid, positions, orientations,
+                                np.zeros((2, 0)), (0,), np.zeros((2, 3)))
+
+
+def test_motion_type_copies_its_inputs_and_checks_orientations() -> None:
+    pos = np.zeros((2, 1, 3, 3), dtype=np.float32)
+    ori = np.zeros((2, 1, 3, 4), dtype=np.float32)
+    ori[..., 3] = 1.0
+    m = _pose_family(pos, ori)
+    pos[0, 0, 0, 0] = 5.0  # the caller's arrays stay theirs, writable
+    assert m.positions[0, 0, 0, 0] == 0.0 and not m.positions.flags.writeable
+    bad = ori.copy()
+    bad[1, 0, 2] = (0.0, 0.0, 0.0, 2.0)
+    with pytest.raises(ValueError, match="unit quaternions"):
+        _pose_family(pos, bad)
+    bad[1, 0, 2] = (np.nan, 0.0, 0.0, 1.0)
+    with pytest.raises(ValueError, match="`orientations` to be finite"):
+        _pose_family(pos, bad)
