@@ -168,9 +168,23 @@ async def run(args: argparse.Namespace) -> dict[str, Any]:
             loop.remove_signal_handler(sig)
 
 
+def joined_params(argv: Sequence[str]) -> list[str]:
+    """``--params -0.1,1.2`` -> ``--params=-0.1,1.2``: the value after ``--params`` is always
+    its value, though argparse would take a leading minus for an option."""
+    out: list[str] = []
+    args = iter(argv)
+    for a in args:
+        if a == "--params":
+            value = next(args, None)
+            out.append(a if value is None else f"--params={value}")
+        else:
+            out.append(a)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``avatar-client``; returns the exit status."""
-    args = build_parser().parse_args(argv)
+    args = build_parser().parse_args(joined_params(sys.argv[1:] if argv is None else argv))
     if not args.fps > 0:
         print("avatar-client: error: --fps must be > 0", file=sys.stderr)
         return 2

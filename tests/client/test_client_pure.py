@@ -234,3 +234,12 @@ def test_script_parsing() -> None:
         parse_script('{"at": -1, "motion": "walk"}')
     with pytest.raises(ValueError, match="unknown keys"):
         parse_script('{"at": 1, "speed": 3}')
+
+
+def test_negative_params_are_values_not_options() -> None:
+    from client.cli import build_parser, joined_params
+
+    argv = ["ws://127.0.0.1:1", "--motion", "pedal", "--params", "-0.1,0.15,1", "--quiet"]
+    args = build_parser().parse_args(joined_params(argv))
+    assert args.params == "-0.1,0.15,1" and args.quiet
+    assert joined_params(["--params"]) == ["--params"]  # argparse then reports it missing
