@@ -8,6 +8,8 @@ For every motion type of a :class:`~motion_db.config.BuildConfig`:
    strike, canonically placed and closed into a loop (:mod:`motion_db.clips`), its speed and
    slope read from the data where the config says ``extract``; *pose* -> the first selected
    frame; *segmented* -> split at its boundary frames (:func:`motion_db.align.split_segments`);
+   for both, ``extract`` reads the first effector's position at the boundary pose (the
+   selected frame; the contact boundary, the second of ``boundaries``);
 3. time alignment: all examples get one sample count, from ``fps`` times the longest
    example (per segment for segmented motions); durations are kept per example;
 4. scattered -> grid (:mod:`motion_db.resample`): 1-D interpolation of the examples to the
@@ -34,7 +36,7 @@ from synthesis.skeleton import Skeleton
 
 from . import bvh
 from .align import AlignError, split_segments
-from .clips import cut_cycle, find_cycle
+from .clips import cut_cycle, effector_params, find_cycle
 from .config import BuildConfig, ClipConfig, MotionConfig
 from .database import Database
 from .errors import MotionDbError
@@ -188,9 +190,17 @@ def _pose_or_segments(m: MotionConfig, skeleton: Skeleton, scale: float, fps: fl
         loaded.append((c, clip, first, pose))
         progress.step(f"{m.name}: {c.path.name}")
     nan = float("nan")
+    effector = skeleton.index(m.effectors[0]) if m.effectors else -1
+
+    def params(c: ClipConfig, positions: NDArray[np.floating], frame: int) -> tuple[float, ...]:
+        # Given in the config, or read from the boundary pose (the config checked the names).
+        if c.params is not None:
+            return c.params
+        return effector_params(positions, effector, frame, c.extract or ())
+
     if m.kind == "pose":
         return [_Example(Pose(pose.positions[:1], pose.orientations[:1]), np.zeros(0),
-                         np.zeros(3), c.params or (), {"duration": 0.0})
+                         np.zeros(3), params(c, pose.positions, 0), {"duration": 0.0})
                 for c, _, _, pose in loaded]
     ks = {len(c.boundaries or ()) for c, *_ in loaded}
     if len(ks) != 1:
@@ -205,11 +215,13 @@ def _pose_or_segments(m: MotionConfig, skeleton: Skeleton, scale: float, fps: fl
     out = []
     for c, clip, first, pose in loaded:
         times = np.arange(clip.frame_count) * clip.frame_time
-        seg, bounds, durations = split_segments(
-            times, pose, [b - first for b in c.boundaries or ()], counts)
-        out.append(_Example(seg, np.asarray(durations, dtype=np.float64), np.zeros(3), c.params or (),
+        bounds = [b - first for b in c.boundaries or ()]
+        seg, sample_bounds, durations = split_segments(times, pose, bounds, counts)
+        # The contact boundary: the end of the first segment (a reach touching its target).
+        out.append(_Example(seg, np.asarray(durations, dtype=np.float64), np.zeros(3),
+                            params(c, pose.positions, bounds[1]),
                             {"duration": float(durations.sum()), "speed": nan,
-                             "slope": nan}, bounds))
+                             "slope": nan}, sample_bounds))
     return out
 
 

@@ -4,12 +4,18 @@ Subcommands::
 
     motion-db build CONFIG -o FILE              TOML config -> database archive
     motion-db inspect FILE [--json]             motion types, axes, sizes, durations, SHA-256
-    motion-db synth FILE MOTION --params a,b [--fps F] [--duration S] (--bvh OUT | --json)
-    motion-db import-bvh FILE [--scale S] [--frames A:B] (--json | --bvh OUT)
+    motion-db synth FILE MOTION --params a,b [--fps F] [--duration S] [--text T]
+                    [--rotations-only] (--bvh OUT | --json)   grid and path motion types
+    motion-db import-bvh FILE [--scale S] [--frames A:B] (--json | --bvh OUT)  OUT: units x S
     motion-db demo -o FILE                      the procedural demo database
     motion-db accuracy FILE [--json]            the accuracy report of a database
     motion-db render FILE MOTION --params a,b -o OUT.png|OUT.gif   pictures (matplotlib)
 
+``synth --bvh`` writes position channels on every joint by default, so the file plays the
+synthesized origins exactly (interpolation changes limb lengths slightly, and captured
+positions and orientations never agree perfectly); ``--rotations-only`` writes the usual
+rotation-only file, limbs of the skeleton's lengths. ``--params`` takes its value even when it starts with a minus (``--params -0.1,1.2,0.45``):
+negative parameters are normal (a hand to the figure's right, a pedal axle in front).
 Errors (bad arguments, unreadable or invalid files) print one line on stderr and exit 2.
 """
 
@@ -20,6 +26,7 @@ import hashlib
 import json
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -27,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from synthesis.blend import corner_weights, window_indices
+from synthesis.composite import PathSampler, path_duration
 from synthesis.frame import synthesize_frame
 from synthesis.motion import MotionType
 from synthesis.pose import Pose
@@ -38,9 +46,11 @@ from .database import Database
 from .errors import MotionDbError
 from .raw import RawClip, from_pose
 
-__all__ = ["CliError", "main", "motion_duration", "skeleton_template"]
+__all__ = ["CliError", "attach_option_values", "main", "motion_duration", "skeleton_template"]
 
 _MAX_FRAMES = 100_000
+#: Options whose value may start with "-" (comma-separated numbers, negative ones normal).
+VALUE_OPTIONS = ("--params",)
 
 
 class CliError(Exception):
@@ -50,6 +60,27 @@ class CliError(Exception):
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         raise CliError(f"{self.prog}: {message}")
+
+
+def attach_option_values(argv: Sequence[str],
+                         options: Sequence[str] = VALUE_OPTIONS) -> list[str]:
+    """``argv`` with every ``OPTION VALUE`` pair of ``options`` joined into ``OPTION=VALUE``.
+
+    argparse takes a token starting with "-" for an option, so ``--params -0.1,1.2`` would
+    fail with "expected one argument"; the token after such an option is always its value.
+    Returns a new list; a trailing option without a value is left for argparse to refuse.
+    """
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        token = argv[i]
+        if token in options and i + 1 < len(argv):
+            out.append(f"{token}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(token)
+            i += 1
+    return out
 
 
 def motion_duration(motion: MotionType, params: NDArray[np.float64]) -> float:
@@ -64,17 +95,23 @@ def motion_duration(motion: MotionType, params: NDArray[np.float64]) -> float:
     return float(d.sum())
 
 
-def skeleton_template(skeleton: Skeleton, scale: float = 1.0) -> RawClip:
+def skeleton_template(skeleton: Skeleton, scale: float = 1.0, *,
+                      translations: bool = False) -> RawClip:
     """A BVH joint tree for ``skeleton``: the root with 6 channels, ZYX rotations elsewhere,
-    leaves named ``*_end`` as End Sites; OFFSETs in file units (metres / ``scale``)."""
+    leaves named ``*_end`` as End Sites; OFFSETs in file units (metres / ``scale``).
+
+    translations: give every joint with channels position channels too, so a written clip
+    keeps each origin where the hybrid pose has it (interpolated limb lengths and all)
+    instead of where the orientations and rest OFFSETs would put it.
+    """
     s = skeleton.size
     has_child = np.zeros(s, dtype=bool)
     has_child[skeleton.parents[1:]] = True
     end = tuple(bool(not has_child[i] and i > 0 and skeleton.names[i].endswith("_end"))
                 for i in range(s))
+    move = ("Xposition", "Yposition", "Zposition")
     rot = ("Zrotation", "Yrotation", "Xrotation")
-    channels = tuple(() if end[i] else
-                     (("Xposition", "Yposition", "Zposition") + rot if i == 0 else rot)
+    channels = tuple(() if end[i] else (move + rot if i == 0 or translations else rot)
                      for i in range(s))
     width = sum(len(c) for c in channels)
     return RawClip(skeleton.names, skeleton.parents, skeleton.offsets / scale, channels,
@@ -160,6 +197,23 @@ def _cmd_inspect(args: argparse.Namespace) -> None:
               + (f"; durations {durs}" if durs else ""))
 
 
+def _synth_poses(db: Database, index: int, params: NDArray[np.float64], text: str,
+                 times: NDArray[np.float64]) -> Pose:
+    """Poses (n, S, ...) float32, metres, model space, of wire motion ``index`` at ``times``."""
+    n = times.shape[0]
+    if index >= len(db.motions):
+        k = index - len(db.motions)
+        sampler = PathSampler(db.motions, db.paths, db.font(), db.skeleton)
+        # The sampler takes as many columns as the widest path has params.
+        cols = np.zeros((n, sampler.params))
+        cols[:, :params.size] = params
+        return sampler(np.full(n, k), cols, (text,) * n, times, mode="exact")
+    # The batched frame call takes as many columns as the widest motion type has params.
+    rows = np.zeros((n, max(m.params for m in db.motions)))
+    rows[:, :params.size] = params
+    return synthesize_frame(db.motions, np.full(n, index), rows, times, mode="exact")
+
+
 def _cmd_synth(args: argparse.Namespace) -> None:
     db, _ = _load_db(args.file)
     try:
@@ -167,42 +221,73 @@ def _cmd_synth(args: argparse.Namespace) -> None:
     except KeyError:
         raise CliError(f"no motion type {args.motion!r}; motion types: {list(db.names)}"
                        ) from None
-    m = db.motions[index]
     params = _floats(args.params, "--params")
-    if params.shape != (m.params,):
-        raise CliError(f"--params: {m.name!r} takes {m.params} values "
-                       f"({', '.join(m.grid.names)}), got {params.size}")
+    is_path = index >= len(db.motions)
+    if is_path:
+        path = db.paths[index - len(db.motions)]
+        name, p, axes = path.name, path.params, tuple(a.name for a in path.axes)
+    else:
+        m = db.motions[index]
+        name, p, axes = m.name, m.params, m.grid.names
+    if params.shape != (p,):
+        raise CliError(f"--params: {name!r} takes {p} values ({', '.join(axes)}), "
+                       f"got {params.size}")
+    text = args.text
+    if text is None:
+        text = ""
+    elif not (is_path and path.path == "text"):
+        raise CliError(f"--text: only for a motion that writes text, not {name!r}")
     fps = args.fps
-    duration = motion_duration(m, params) if args.duration is None else args.duration
-    n = 1 if m.kind == "pose" else int(np.floor(duration * fps + 1e-9)) + 1
+    if args.duration is not None:
+        duration = args.duration
+    elif is_path:
+        try:
+            duration = path_duration(path, params, text, db.font())
+        except ValueError as e:
+            raise CliError(f"--params/--text: {e}") from None
+    else:
+        duration = motion_duration(m, params)
+    static = not is_path and m.kind == "pose"
+    n = 1 if static else int(np.floor(duration * fps + 1e-9)) + 1
     if n > _MAX_FRAMES:
         raise CliError(f"--duration: {n} frames is more than {_MAX_FRAMES}")
     times = np.arange(n) / fps
-    pose = synthesize_frame(db.motions, np.full(n, index), np.broadcast_to(params, (n, m.params)),
-                            times, mode="exact")
+    pose = _synth_poses(db, index, params, text, times)
     if args.json:
-        _emit({"motion": m.name, "params": params.tolist(), "fps": fps, "frames": n,
-               "duration": duration, "joints": list(db.skeleton.names),
-               "positions": np.asarray(pose.positions, dtype=np.float64).round(6).tolist()})
+        out: dict[str, Any] = {"motion": name, "params": params.tolist(), "fps": fps,
+                               "frames": n, "duration": duration,
+                               "joints": list(db.skeleton.names)}
+        if is_path and path.path == "text":
+            out["text"] = text
+        out["positions"] = np.asarray(pose.positions, dtype=np.float64).round(6).tolist()
+        _emit(out)
         return
     scale = float(db.metadata.get("scale", "1.0"))
-    template = skeleton_template(db.skeleton, scale)
+    template = skeleton_template(db.skeleton, scale, translations=not args.rotations_only)
     clip = from_pose(db.skeleton, Pose(pose.positions.astype(np.float64),
                                        pose.orientations.astype(np.float64)),
                      template, frame_time=1.0 / fps, scale=scale)
     bvh.save(args.bvh, clip)
-    print(f"{args.bvh}: {n} frames of {m.name!r} at {fps:g} fps ({duration:.3f} s)")
+    print(f"{args.bvh}: {n} frames of {name!r} at {fps:g} fps ({duration:.3f} s)")
 
 
 def _cmd_import(args: argparse.Namespace) -> None:
     clip = bvh.parse(_read(args.file))
     frames = parse_frames(args.frames, "--frames") if args.frames is not None else None
+    if frames is not None:
+        start, stop, _ = frames.indices(clip.frame_count)
+        if stop <= start:
+            raise CliError(f"--frames: {args.frames!r} selects no frames of the "
+                           f"{clip.frame_count} in {args.file}")
     if args.json:
         _emit(bvh.clip_summary_json(clip, args.scale, frames))
         return
     part = clip if frames is None else clip.frames(frames.start, frames.stop)
     skeleton, pose = part.to_pose(args.scale)
-    out = from_pose(skeleton, pose, part, scale=args.scale)
+    # The written file is in file units times S: the OFFSETs scaled, positions kept in
+    # metres-per-S (scale 1 from here on), so `--scale 1` reads back what `--scale S` read.
+    scaled = replace(part, offsets=part.offsets * args.scale)
+    out = from_pose(skeleton, pose, scaled, scale=1.0)
     bvh.save(args.bvh, out)
     print(f"{args.bvh}: {out.frame_count} frames, {out.size} joints")
 
@@ -260,14 +345,20 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--params", required=True, help="comma-separated, one per axis")
     s.add_argument("--fps", type=_positive, default=30.0)
     s.add_argument("--duration", type=_positive, default=None,
-                   help="seconds (default: one cycle, or the whole segmented motion)")
+                   help="seconds (default: one cycle, the whole segmented motion or path)")
+    s.add_argument("--text", default=None, help="text to write (chalkboard)")
+    s.add_argument("--rotations-only", action="store_true",
+                   help="BVH: rotation channels only below the root (limbs keep the "
+                        "skeleton's lengths; by default every joint also gets position "
+                        "channels, so the file plays the synthesized origins exactly)")
     out = s.add_mutually_exclusive_group(required=True)
     out.add_argument("--bvh", metavar="OUT")
     out.add_argument("--json", action="store_true")
     s.set_defaults(run=_cmd_synth)
     m = sub.add_parser("import-bvh", help="read a BVH clip through the hybrid representation")
     m.add_argument("file")
-    m.add_argument("--scale", type=_positive, default=1.0, help="metres per file unit")
+    m.add_argument("--scale", type=_positive, default=1.0,
+                   help="metres per file unit; --bvh writes file units times this")
     m.add_argument("--frames", default=None, help='0-based "A:B", B excluded')
     out = m.add_mutually_exclusive_group(required=True)
     out.add_argument("--json", action="store_true")
@@ -298,7 +389,8 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code (0, or 2 on any user or data error)."""
     try:
-        args = _parser().parse_args(argv)
+        args = _parser().parse_args(attach_option_values(
+            sys.argv[1:] if argv is None else argv))
         args.run(args)
     except (CliError, MotionDbError, ConfigError) as e:
         sys.stderr.write(f"motion-db: error: {e}\n")

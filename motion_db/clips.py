@@ -15,6 +15,10 @@ sequence of a real walk (``positions (F, S, 3)`` metres, model space) this modul
 4. closes the cycle into a seamless loop (:func:`motion_db.align.close_cycle`) and measures
    the per-cycle displacement, the speed (horizontal travel / duration, m/s) and the slope
    (degrees, the root's rise over its horizontal travel in one cycle).
+
+Reaches and pose families are read from their *boundary pose* instead, as the paper does
+(the hand position at the moment of contact): :func:`effector_params` gives the effector's
+model-space coordinates at one frame (:data:`EFFECTOR_EXTRACTORS`).
 """
 
 from __future__ import annotations
@@ -31,18 +35,23 @@ from synthesis.pose import Pose
 from .align import AlignError, close_cycle, detect_cycle, wrap_velocity_jump
 
 __all__ = [
+    "EFFECTOR_EXTRACTORS",
     "EXTRACTORS",
     "CycleCut",
     "Extractor",
     "WalkCycle",
     "canonical_placement",
     "cut_cycle",
+    "effector_params",
     "find_cycle",
 ]
 
 F64 = NDArray[np.float64]
 Extractor = Literal["speed", "slope"]
 EXTRACTORS: tuple[str, ...] = ("speed", "slope")
+#: What a pose family or segmented motion can read from its boundary pose: one coordinate
+#: (metres, model space) of its first effector's origin. "effector" in a config is all three.
+EFFECTOR_EXTRACTORS: tuple[str, ...] = ("effector.x", "effector.y", "effector.z")
 
 # Gait periods searched, seconds: from a sprint to a very slow stroll.
 _MIN_PERIOD = 0.5
@@ -96,6 +105,27 @@ class WalkCycle:
         if what == "slope":
             return self.slope
         raise ValueError(f"Unknown extractor {what!r}; expected one of {EXTRACTORS}")
+
+
+def effector_params(positions: ArrayLike, effector: int, frame: int,
+                    what: tuple[str, ...]) -> tuple[float, ...]:
+    """Parameters read from a boundary pose: the effector's coordinates at one frame.
+
+    positions: (F, S, 3) metres, model space (the clip as it is built, not re-placed);
+    effector: segment index; frame: the boundary frame (0-based into ``positions``);
+    what: one of :data:`EFFECTOR_EXTRACTORS` per axis. Returns one float per entry, metres.
+    """
+    p = np.asarray(positions, dtype=np.float64)
+    if p.ndim != 3 or p.shape[-1] != 3:
+        raise ValueError(f"Expected `positions` to have shape (F, S, 3), got {p.shape}")
+    if not (0 <= frame < p.shape[0] and 0 <= effector < p.shape[1]):
+        raise ValueError(f"Expected a frame in 0..{p.shape[0] - 1} and a segment in "
+                         f"0..{p.shape[1] - 1}, got {frame} and {effector}")
+    bad = [w for w in what if w not in EFFECTOR_EXTRACTORS]
+    if bad:
+        raise ValueError(f"Unknown extractor {bad[0]!r}; expected one of {EFFECTOR_EXTRACTORS}")
+    at = p[frame, effector]
+    return tuple(float(at[EFFECTOR_EXTRACTORS.index(w)]) for w in what)
 
 
 def _interp_rows(times: F64, values: NDArray[np.floating], at: float) -> F64:

@@ -8,6 +8,7 @@ motion type its kind, effectors, parameter axes and example clips::
     skeleton = "${MOCAP}/cmu/07_01.bvh"   # the clip whose skeleton the database uses
     scale = 0.056444                      # metres per file unit (CMU: 0.0254 / 0.45)
     fps = 60                              # samples per second of the resampled examples
+    tolerance = 0.5                       # optional: grid cells a node may lie beyond the data
 
     [[motion]]
     name = "walk"
@@ -27,6 +28,24 @@ motion type its kind, effectors, parameter axes and example clips::
     extract = "speed"                     # or params = [0.9]: one per axis
     boundaries = [0, 40, 80]              # segmented only: boundary frames (file frames)
 
+``extract`` reads the parameters from the data, one name per axis. A *cyclic* clip measures
+its gait cycle: ``"speed"`` (m/s) or ``"slope"`` (degrees). A *segmented* or *pose* clip reads
+its boundary pose: ``"effector.x"``, ``"effector.y"``, ``"effector.z"``, the first effector's
+origin (metres, model space of the clip) at the contact boundary (segmented: the second entry
+of ``boundaries``, the end of the first segment, e.g. the hand touching the target) or at
+the selected frame (pose: the first frame of ``frames``); ``extract = "effector"`` is
+shorthand for all three, in the motion's axis order x, y, z::
+
+    [[motion]]
+    name = "reach"
+    kind = "segmented"
+    effectors = ["RightHand"]             # the first effector is the one read
+    # three [[motion.axis]]: x, y, z in metres
+    [[motion.clip]]
+    path = "${MOCAP}/cmu/02_06.bvh"
+    boundaries = [0, 40, 80]              # rest -> contact (frame 40) -> rest
+    extract = "effector"                  # params = the hand's (x, y, z) at frame 40
+
 ``${MOCAP}`` expands to ``$MARIONET_MOCAP_DIR``, else ``<repo>/../shared/data/mocap``; other
 ``${VAR}`` to environment variables. Every error is a :class:`ConfigError` naming the key,
 e.g. ``motion[0].clip[2].frames: expected "A:B" ...``. Parsing is from text
@@ -36,6 +55,7 @@ e.g. ``motion[0].clip[2].frames: expected "A:B" ...``. Parsing is from text
 from __future__ import annotations
 
 import itertools
+import math
 import os
 import re
 import tomllib
@@ -45,7 +65,7 @@ from typing import Any
 
 from synthesis.grid import Axis
 
-from .clips import EXTRACTORS
+from .clips import EFFECTOR_EXTRACTORS, EXTRACTORS
 from .errors import MotionDbError
 
 __all__ = ["BuildConfig", "ClipConfig", "ConfigError", "MotionConfig", "load_config",
@@ -229,12 +249,14 @@ def _clip(data: object, key: str, kind: str, p: int, base: Path | None) -> ClipC
     else:
         raw = t.get("extract", (list, str))
         names = raw if isinstance(raw, list) else [raw]
-        if len(names) != p or any(n not in EXTRACTORS for n in names):
-            raise ConfigError(t.name("extract"), f"expected {p} of {list(EXTRACTORS)} (one per "
-                                                 f"axis), got {raw!r}")
-        if kind != "cyclic":
-            raise ConfigError(t.name("extract"), f"extraction reads walk cycles: only for "
-                                                 f"kind 'cyclic', not {kind!r}")
+        cyclic = kind == "cyclic"
+        allowed = EXTRACTORS if cyclic else EFFECTOR_EXTRACTORS
+        if not cyclic and names == ["effector"]:
+            names = list(EFFECTOR_EXTRACTORS)
+        if len(names) != p or any(n not in allowed for n in names):
+            also = "" if cyclic else ', or "effector" for 3 axes (x, y, z)'
+            raise ConfigError(t.name("extract"), f"expected {p} of {list(allowed)} (one per "
+                                                 f"axis) for kind {kind!r}{also}, got {raw!r}")
         extract = tuple(names)
     boundaries = None
     if kind == "segmented":
@@ -274,6 +296,9 @@ def _motion(data: object, key: str, base: Path | None) -> MotionConfig:
                   for i, c in enumerate(clips_raw))
     if not clips:
         raise ConfigError(t.name("clip"), "expected at least one [[motion.clip]]")
+    if kind != "cyclic" and not effectors and any(c.extract for c in clips):
+        raise ConfigError(t.name("effectors"), "`extract` reads the first effector's "
+                                               "position at the boundary pose: name it")
     blend = t.number("blend", 0.25)
     if not 0.0 <= blend < 1.0:
         raise ConfigError(t.name("blend"), f"expected 0 <= blend < 1, got {blend}")
@@ -298,12 +323,17 @@ def parse_config(text: str, base: Path | str | None = None,
     names = [m.name for m in motions]
     if len(set(names)) != len(names):
         raise ConfigError("motion", f"motion names must be unique, got {names}")
+    tolerance = db.number("tolerance", 0.5)
+    if not (math.isfinite(tolerance) and tolerance >= 0):
+        raise ConfigError(db.name("tolerance"), f"expected a finite number of grid cells >= 0 "
+                                                f"(how far a node may lie outside the data), "
+                                                f"got {tolerance}")
     return BuildConfig(
         title=db.get("title", str, ""),
         skeleton=_path(db.get("skeleton", str), "database.skeleton", root),
         scale=db.number("scale", 1.0, positive=True),
         fps=db.number("fps", 60.0, positive=True),
-        tolerance=db.number("tolerance", 0.5),
+        tolerance=tolerance,
         motions=motions,
         source=source,
     )

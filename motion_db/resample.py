@@ -23,8 +23,9 @@ Values are hybrid poses with any inner shape, positions ``(M, ..., S, 3)`` and o
 ``(M, ..., S, 4)`` (``...`` is e.g. time, T), plus named per-example scalars or vectors
 ``(M, ...)`` (durations, displacements). The result's orientations are hemisphere-aligned
 across the grid (every node in the hemisphere of node 0, per segment and sample) so that
-later blends need no sign flips, and a :class:`Residual` says how well multilinear
-synthesis from the result reproduces the examples at their own parameters.
+later blends need no sign flips, and a :class:`Residual` says how well the runtime's
+synthesis from the result (cubic on cubic axes) reproduces the examples at their own
+parameters.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from synthesis import quaternion as quat
+from synthesis.blend import blend_exact, window_indices
 from synthesis.grid import Grid
 
 from .errors import MotionDbError
@@ -56,8 +58,9 @@ class ResampleError(MotionDbError):
 class Residual:
     """How well the resampled grid reproduces the examples.
 
-    Multilinear synthesis (lerp/slerp, periodic axes wrapped) of the result grid at each
-    example's own parameters, compared with the example. Examples outside the grid's range
+    The runtime's synthesis (:func:`synthesis.blend.blend_exact`: lerp/slerp along linear
+    axes, Catmull-Rom along cubic ones such as a periodic angle, indices wrapped on periodic
+    axes) of the result grid at each example's own parameters, compared with the example. Examples outside the grid's range
     on a linear axis are left out (the grid says nothing there): ``outside`` counts them.
     position_mean, position_max: metres, over examples, inner samples and segments.
     orientation_max: radians, the largest rotation angle between synthesis and example.
@@ -241,48 +244,23 @@ def _interp_axis(grid: Grid, k: int, coords: Arr, pos: Arr, ori: Arr, lin: Arr,
             _mix(lin[i_lo, jj], lin[i_hi, jj], u))
 
 
-def _locate_linear(grid: Grid, params: Arr) -> tuple[NDArray[np.intp], NDArray[np.intp], Arr]:
-    """Multilinear cell lookup (periodic axes wrap, linear ones clamp): (M, p) each."""
-    lo = np.empty(params.shape, dtype=np.intp)
-    hi = np.empty(params.shape, dtype=np.intp)
-    u = np.empty(params.shape)
-    for k, axis in enumerate(grid.axes):
-        s = (params[:, k] - axis.lo) / axis.spacing
-        if axis.periodic:
-            s = np.mod(s, axis.count)
-            i = np.minimum(np.floor(s).astype(np.intp), axis.count - 1)
-            lo[:, k], hi[:, k] = i, (i + 1) % axis.count
-        else:
-            s = np.clip(s, 0.0, axis.count - 1)
-            i = np.minimum(np.floor(s).astype(np.intp), axis.count - 2)
-            lo[:, k], hi[:, k] = i, i + 1
-        u[:, k] = s - i
-    return lo, hi, u
-
-
-def _multilinear(grid: Grid, pos: Arr, ori: Arr, params: Arr) -> tuple[Arr, Arr]:
+def _synthesize(grid: Grid, pos: Arr, ori: Arr, params: Arr) -> tuple[Arr, Arr]:
     """Synthesize from a grid, ``pos (*G, R, 3)``, ``ori (*G, R, 4)``, at ``params (M, p)``.
 
-    The paper's tree: 2^p corners, lerp/slerp along axis 0, then 1, ... -> (M, R, 3/4).
+    The runtime's own evaluation (:func:`synthesis.blend.blend_exact`): the paper's tree of
+    lerps/slerps on linear axes and the Catmull-Rom step on cubic ones (a periodic angle),
+    over the window clients read, so the residual describes what they synthesize.
+    Returns float64 ``(M, R, 3)`` and ``(M, R, 4)``.
     """
-    p = grid.ndim
     r = pos.shape[-2]
     gp, gq = pos.reshape(-1, r, 3), ori.reshape(-1, r, 4)
-    lo, hi, u = _locate_linear(grid, params)
-    bits = (np.arange(2 ** p)[:, None] >> np.arange(p - 1, -1, -1)) & 1        # (2^p, p)
-    corners = np.where(bits[None] == 1, hi[:, None], lo[:, None])              # (M, 2^p, p)
-    flat = np.ravel_multi_index(tuple(np.moveaxis(corners, -1, 0)), grid.shape)
-    m = params.shape[0]
-    step = max(1, _CHUNK // max(1, (2 ** p) * r * 4))
+    idx, u = window_indices(grid, params)                                     # (M, W), (M, p)
+    m, w = idx.shape
+    step = max(1, _CHUNK // max(1, w * r * 7))
     out_p, out_q = np.empty((m, r, 3)), np.empty((m, r, 4))
     for s in range(0, m, step):
-        cp = gp[flat[s:s + step]].reshape((-1,) + (2,) * p + (r, 3))
-        cq = gq[flat[s:s + step]].reshape((-1,) + (2,) * p + (r, 4))
-        for k in range(p):
-            uk = u[s:s + step, k].reshape((-1,) + (1,) * (p - k - 1) + (1,))
-            cp = _mix(cp[:, 0], cp[:, 1], uk)
-            cq = quat.slerp(cq[:, 0], cq[:, 1], uk)
-        out_p[s:s + step], out_q[s:s + step] = cp, cq
+        out_p[s:s + step], out_q[s:s + step] = blend_exact(
+            grid, gp[idx[s:s + step]], gq[idx[s:s + step]], u[s:s + step])
     return out_p, out_q
 
 
@@ -295,7 +273,10 @@ def _residual(grid: Grid, pos: Arr, ori: Arr, v: _Values) -> Residual:
     per = np.full(v.params.shape[0], np.nan)
     if not np.any(inside):
         return Residual(float("nan"), float("nan"), float("nan"), per, int(inside.size))
-    sp, sq = _multilinear(grid, pos, ori, v.params[inside])
+    # On the boundary within eps: clamp, so an axis with edge="error" does not refuse it.
+    lo = np.array([-np.inf if a.periodic else a.lo for a in grid.axes])
+    hi = np.array([np.inf if a.periodic else a.hi for a in grid.axes])
+    sp, sq = _synthesize(grid, pos, ori, np.clip(v.params[inside], lo, hi))
     err = np.linalg.norm(sp - v.pos[inside], axis=-1)                          # (M_in, R)
     dots = np.clip(np.abs(np.sum(sq * v.ori[inside], axis=-1)), 0.0, 1.0)
     per[inside] = err.max(axis=1)

@@ -124,6 +124,9 @@ extract = "speed"
     ('skeleton = "a.bvh"', 'skeleton = "a.bvh"\ncolour = 1', "database.colour"),
     ('skeleton = "a.bvh"', "", "database.skeleton"),
     ('effectors = ["LeftFoot"]', "", "motion[0].effectors"),
+    ('skeleton = "a.bvh"', 'skeleton = "a.bvh"\ntolerance = -1', "database.tolerance"),
+    ('skeleton = "a.bvh"', 'skeleton = "a.bvh"\ntolerance = nan', "database.tolerance"),
+    ('extract = "speed"', 'extract = "effector"', "motion[0].clip[0].extract"),
 ])
 def test_a_config_error_names_the_key(old: str, new: str, key: str) -> None:
     text = _MINIMAL.replace(old, new)
@@ -161,3 +164,120 @@ def test_segmented_examples_keep_their_segment_durations(tmp_path: Path) -> None
     # Node 0 is the first clip (2 + 2 frames), node 2 the second (1 + 3 frames) at 0.05 s.
     assert np.allclose(m.durations[0], [0.1, 0.1]) and np.allclose(m.durations[2], [0.05, 0.15])
     assert np.allclose(m.durations[1], [0.075, 0.125])
+
+
+# --------------------------------------------------------------------------- boundary poses
+
+# The root moves, nothing turns: the hand is the root plus (0, 18, 0) file units. Frames
+# 3k, 3k + 1, 3k + 2 are rest, contact with the root at corner k of a box, rest.
+_CORNERS = np.array([(x, y, z) for x in (0, 4) for y in (0, 2) for z in (0, 6)], float)
+_REACH_BVH = """HIERARCHY
+ROOT Hips
+{
+\tOFFSET 0 0 0
+\tCHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation
+\tJOINT Arm
+\t{
+\t\tOFFSET 0 10 0
+\t\tCHANNELS 3 Zrotation Yrotation Xrotation
+\t\tJOINT Hand
+\t\t{
+\t\t\tOFFSET 0 8 0
+\t\t\tCHANNELS 3 Zrotation Yrotation Xrotation
+\t\t\tEnd Site
+\t\t\t{
+\t\t\t\tOFFSET 0 3 0
+\t\t\t}
+\t\t}
+\t}
+}
+MOTION
+Frames: 24
+Frame Time: 0.1
+""" + "".join(f"{c[0] * (k % 3 == 1)} {c[1] * (k % 3 == 1)} {c[2] * (k % 3 == 1)} 0 0 0 0 0 0 0 0 0\n"
+              for k, c in ((k, _CORNERS[k // 3]) for k in range(24)))
+
+
+def _reach_config(kind: str, extract: str = '"effector"') -> str:
+    axes = "".join(f"[[motion.axis]]\nname = \"{n}\"\nunit = \"m\"\nlo = {lo}\nhi = {hi}\n"
+                   f"count = 2\n" for n, lo, hi in (("x", 0.0, 0.2), ("y", 0.9, 1.0),
+                                                    ("z", 0.0, 0.3)))
+    clips = "".join(
+        f"[[motion.clip]]\npath = \"reach.bvh\"\nextract = {extract}\n" + (
+            f"frames = \"{3 * k}:{3 * k + 3}\"\nboundaries = [{3 * k}, {3 * k + 1}, {3 * k + 2}]\n"
+            if kind == "segmented" else f"frames = \"{3 * k + 1}:{3 * k + 2}\"\n")
+        for k in range(8))
+    return (f"[database]\nskeleton = \"reach.bvh\"\nscale = 0.05\n[[motion]]\nname = \"reach\"\n"
+            f"kind = \"{kind}\"\neffectors = [\"Hand\"]\n{axes}{clips}")
+
+
+@pytest.mark.parametrize("kind", ["segmented", "pose"])
+def test_extract_reads_the_effector_at_the_boundary_pose(tmp_path: Path, kind: str) -> None:
+    (tmp_path / "reach.bvh").write_text(_REACH_BVH)
+    db, report = build(parse_config(_reach_config(kind), tmp_path))
+    want = _CORNERS * 0.05 + [0.0, 0.9, 0.0]  # metres, model space: root + the arm's 18 units
+    got = np.array([e.params for e in report.motions["reach"]])
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+    # The examples sit on the grid's corners, so synthesis there puts the hand on its target.
+    m = db.motion("reach")
+    hand = db.skeleton.index("Hand")
+    times = m.durations[..., 0].reshape(-1) if kind == "segmented" else np.zeros(8)
+    pose = synthesize_frame(db.motions, np.zeros(8, dtype=int), want, times, mode="exact")
+    np.testing.assert_allclose(pose.positions[:, hand], want, rtol=0, atol=1e-5)
+
+
+def test_extract_per_axis_and_refusals(tmp_path: Path) -> None:
+    (tmp_path / "reach.bvh").write_text(_REACH_BVH)
+    per_axis = '["effector.x", "effector.y", "effector.z"]'
+    _, report = build(parse_config(_reach_config("segmented", per_axis), tmp_path))
+    assert report.motions["reach"][7].params == pytest.approx((0.2, 1.0, 0.3))
+    with pytest.raises(ConfigError, match=r"^motion\[0\]\.clip\[0\]\.extract: expected 3 of"):
+        parse_config(_reach_config("segmented", '"speed"'), tmp_path)
+    with pytest.raises(ConfigError, match=r"^motion\[0\]\.effectors: `extract` reads"):
+        parse_config(_reach_config("pose").replace('effectors = ["Hand"]\n', ""), tmp_path)
+
+
+def test_extract_on_a_real_reach_like_clip(mocap_dir: Path) -> None:
+    """CMU 02_06 bends over to scoop and lifts its arm: two "reaches" of the right hand,
+    down to its lowest point and up to its highest, the height read at the contact."""
+    clip = mocap_dir / "cmu" / "02_06.bvh"
+    if not clip.is_file():
+        pytest.skip(f"{clip} not found")
+    from motion_db import bvh
+
+    raw = bvh.load(clip)
+    _, pose = raw.to_pose(0.056444)
+    y = pose.positions[:1400, raw.index("RightHand"), 1]
+    low, high = int(np.argmin(y)), int(np.argmax(y))
+    text = f"""
+[database]
+skeleton = "{clip}"
+scale = 0.056444
+[[motion]]
+name = "reach"
+kind = "segmented"
+effectors = ["RightHand"]
+[[motion.axis]]
+name = "y"
+unit = "m"
+lo = {y[low]:.6f}
+hi = {y[high]:.6f}
+count = 3
+[[motion.clip]]
+path = "{clip}"
+boundaries = [{low - 300}, {low}, {low + 300}]
+extract = ["effector.y"]
+[[motion.clip]]
+path = "{clip}"
+boundaries = [{high - 300}, {high}, {high + 300}]
+extract = ["effector.y"]
+"""
+    db, report = build(parse_config(text, mocap_dir))
+    got = [e.params[0] for e in report.motions["reach"]]
+    assert got == pytest.approx([y[low], y[high]], abs=1e-9)
+    assert 0.1 < got[0] < 0.3 and 1.6 < got[1] < 1.9  # scooping near the floor, arm raised
+    # At the high example's parameter, the hand reaches that height at the contact.
+    m = db.motion("reach")
+    prm = np.array([[got[1]]])
+    at = synthesize_frame(db.motions, [0], prm, [float(m.durations[-1, 0])], mode="exact")
+    assert at.positions[0, db.skeleton.index("RightHand"), 1] == pytest.approx(got[1], abs=2e-3)

@@ -13,7 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from motion_db import bvh
+from motion_db import archive, bvh
+from motion_db.demo import demo_database
+from synthesis.composite import PathSampler, path_duration
+from synthesis.frame import synthesize_frame
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -98,11 +101,22 @@ def test_import_bvh_json(files: Path) -> None:
 
 
 def test_import_bvh_round_trip(files: Path) -> None:
-    done = run(files, "import-bvh", "arm.bvh", "--scale", "0.05", "--bvh", "back.bvh")
+    """``--bvh`` writes file units times S: OFFSETs and positions scaled by S."""
+    s = 0.05
+    done = run(files, "import-bvh", "arm.bvh", "--scale", str(s), "--bvh", "back.bvh")
     assert done.returncode == 0, done.stderr
     a, b = bvh.load(files / "arm.bvh"), bvh.load(files / "back.bvh")
     assert b.names == a.names and b.frame_count == 5
-    assert np.allclose(a.to_pose(0.05)[1].positions, b.to_pose(0.05)[1].positions, atol=1e-5)
+    np.testing.assert_allclose(b.offsets, a.offsets * s, rtol=0, atol=1e-6)
+    # Read in file units (scale 1), the new file's joints are the original's times S.
+    np.testing.assert_allclose(b.to_pose(1.0)[1].positions, a.to_pose(1.0)[1].positions * s,
+                               rtol=0, atol=1e-5)
+    # Re-importing it with --scale 1 gives what the original gave with --scale S.
+    want = run(files, "import-bvh", "arm.bvh", "--scale", str(s), "--json")
+    got = run(files, "import-bvh", "back.bvh", "--scale", "1", "--json")
+    assert want.returncode == 0 and got.returncode == 0, (want.stderr, got.stderr)
+    np.testing.assert_allclose(np.array(json.loads(got.stdout)["positions"]),
+                               np.array(json.loads(want.stdout)["positions"]), rtol=0, atol=1e-4)
 
 
 def test_inspect_json(files: Path) -> None:
@@ -143,6 +157,13 @@ def test_synth_json_and_bvh(files: Path) -> None:
     (("import-bvh", "arm.toml", "--json"), "expected 'HIERARCHY'"),
     (("import-bvh", "arm.bvh", "--frames", "3", "--json"), '--frames: expected "A:B"'),
     (("import-bvh", "arm.bvh", "--scale", "-1", "--json"), "expected a number > 0"),
+    (("import-bvh", "arm.bvh", "--frames", "1000:2000", "--json"),
+     "--frames: '1000:2000' selects no frames of the 5"),
+    (("import-bvh", "arm.bvh", "--frames", "1000:2000", "--bvh", "none.bvh"),
+     "--frames: '1000:2000' selects no frames of the 5"),
+    (("synth", "arm.mdb", "lift", "--params", "-0.5,1", "--json"), "takes 1 values"),
+    (("synth", "arm.mdb", "lift", "--params", "1", "--text", "hi", "--json"),
+     "--text: only for a motion that writes text"),
     (("build", "missing.toml", "-o", "x.mdb"), "cannot read config"),
     (("frobnicate",), "invalid choice"),
     ((), "required"),
@@ -161,3 +182,130 @@ def test_build_error_names_the_key(files: Path) -> None:
     done = run(files, "build", "bad.toml", "-o", "bad.mdb")
     assert done.returncode == 2
     assert "motion[0].clip[1].frames" in done.stderr
+
+
+# --------------------------------------------------------------------------- negative params
+
+
+def test_attach_option_values_keeps_a_leading_minus() -> None:
+    from motion_db.cli import attach_option_values
+
+    argv = ["synth", "a.mdb", "hand", "--params", "-0.1,1.2,0.45", "--json"]
+    assert attach_option_values(argv) == ["synth", "a.mdb", "hand", "--params=-0.1,1.2,0.45",
+                                          "--json"]
+    assert attach_option_values(["x", "--params"]) == ["x", "--params"]  # argparse refuses it
+    assert argv[3] == "--params"  # the input is not changed
+
+
+def test_negative_params_are_values_not_options(files: Path) -> None:
+    # argparse alone takes "-0.25" for a number but "-2.5e-1" or "-0.1,1.2" for an option.
+    done = run(files, "synth", "arm.mdb", "lift", "--params", "-2.5e-1", "--json")
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["params"] == [-0.25]
+
+
+# --------------------------------------------------------------------------- the demo database
+
+DEMO_PARAMS = {
+    "walk": ("8",),
+    "reach": ("-0.1,1.2,0.45",),
+    "pedal": ("-0.1,0.17,1.0",),
+    "hand": ("-0.1,1.0,0.4",),
+    "chalkboard": ("-0.1,1.2,0.45,0.1", "--text", "hi"),
+    "helix": ("0.0,1.0,0.4,0.1,0.1,1",),
+}
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("demo")
+    archive.save(d / "demo.mdb", demo_database())
+    return d
+
+
+def _synth_json(demo: Path, motion: str, *extra: str) -> dict[str, object]:
+    params, *rest = DEMO_PARAMS[motion]
+    done = run(demo, "synth", "demo.mdb", motion, "--params", params, *rest, "--fps", "30",
+               *extra, "--json")
+    assert done.returncode == 0, done.stderr
+    assert done.stderr == ""
+    out: dict[str, object] = json.loads(done.stdout)
+    return out
+
+
+@pytest.mark.parametrize("motion", list(DEMO_PARAMS))
+def test_synth_every_demo_motion_to_json(demo: Path, motion: str) -> None:
+    """Grid types (whose params are padded to the widest type) and path motions alike."""
+    out = _synth_json(demo, motion)
+    db = archive.load(demo / "demo.mdb")
+    index = db.index(motion)
+    params = np.array([float(v) for v in DEMO_PARAMS[motion][0].split(",")])
+    n = int(out["frames"])  # type: ignore[call-overload]
+    pos = np.array(out["positions"])
+    assert pos.shape == (n, db.skeleton.size, 3) and np.all(np.isfinite(pos))
+    times = np.arange(n) / 30.0
+    if index < len(db.motions):
+        m = db.motions[index]
+        assert (n == 1) == (m.kind == "pose")
+        rows = np.zeros((n, max(mt.params for mt in db.motions)))
+        rows[:, :params.size] = params
+        want = synthesize_frame(db.motions, np.full(n, index), rows, times, mode="exact")
+    else:
+        path = db.path(motion)
+        text = "hi" if path.path == "text" else ""
+        duration = path_duration(path, params, text, db.font())
+        assert out["duration"] == pytest.approx(duration)
+        assert n == int(np.floor(duration * 30 + 1e-9)) + 1 and n > 10
+        sampler = PathSampler(db.motions, db.paths, db.font(), db.skeleton)
+        cols = np.zeros((n, sampler.params))
+        cols[:, :params.size] = params
+        k = index - len(db.motions)
+        want = sampler(np.full(n, k), cols, (text,) * n, times, mode="exact")
+        # The effector follows the path: it ends where the path ends.
+        eff = db.motions[path.base].effectors[0]
+        end = sampler.targets([k], cols[-1:], (text,), times[-1:])[0]
+        assert np.linalg.norm(pos[-1, eff] - end) < 0.02
+    np.testing.assert_allclose(pos, want.positions, rtol=0, atol=2e-6)
+
+
+def test_synth_chalkboard_writes_the_text_given(demo: Path) -> None:
+    hi = np.array(_synth_json(demo, "chalkboard")["positions"])
+    DEMO_PARAMS["chalkboard"] = ("-0.1,1.2,0.45,0.1", "--text", "ox")
+    try:
+        ox = np.array(_synth_json(demo, "chalkboard")["positions"])
+    finally:
+        DEMO_PARAMS["chalkboard"] = ("-0.1,1.2,0.45,0.1", "--text", "hi")
+    assert hi.shape != ox.shape or not np.allclose(hi, ox, atol=1e-3)
+
+
+@pytest.mark.parametrize("motion", ["walk", "chalkboard"])
+def test_synth_bvh_plays_the_json_positions(demo: Path, motion: str) -> None:
+    out = _synth_json(demo, motion)
+    params, *rest = DEMO_PARAMS[motion]
+    done = run(demo, "synth", "demo.mdb", motion, "--params", params, *rest, "--fps", "30",
+               "--bvh", f"{motion}.bvh")
+    assert done.returncode == 0, done.stderr
+    clip = bvh.load(demo / f"{motion}.bvh")
+    assert list(clip.names) == out["joints"] and clip.frame_count == out["frames"]
+    assert clip.frame_time == pytest.approx(1 / 30)
+    _, pose = clip.to_pose(1.0)
+    np.testing.assert_allclose(pose.positions, np.array(out["positions"]), rtol=0, atol=1e-3)
+    # --rotations-only: the usual layout, limbs of the skeleton's lengths.
+    done = run(demo, "synth", "demo.mdb", motion, "--params", params, *rest, "--fps", "30",
+               "--rotations-only", "--bvh", f"{motion}_rot.bvh")
+    assert done.returncode == 0, done.stderr
+    rot = bvh.load(demo / f"{motion}_rot.bvh")
+    assert all(len(c) == 3 and c[0].endswith("rotation") for c in rot.channels[1:] if c)
+    db = archive.load(demo / "demo.mdb")
+    np.testing.assert_allclose(rot.offsets, db.skeleton.offsets, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (("chalkboard", "--params", "0,1,0.4", "--json"), "'chalkboard' takes 4 values"),
+    (("helix", "--params", "0,1,0.4,0.1,0.1,1", "--text", "a", "--json"), "--text: only"),
+    (("walk", "--params", "-10,2", "--json"), "'walk' takes 1 values (slope)"),
+])
+def test_synth_refusals_on_the_demo(demo: Path, args: tuple[str, ...], message: str) -> None:
+    done = run(demo, "synth", "demo.mdb", *args)
+    assert done.returncode == 2 and message in done.stderr, done.stderr
+    assert "Traceback" not in done.stderr and len(done.stderr.strip().splitlines()) == 1

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
-from scipy.interpolate import RegularGridInterpolator
+from scipy.interpolate import RegularGridInterpolator  # type: ignore[import-untyped]
 
 from motion_db.errors import MotionDbError
 from motion_db.resample import ResampleError, resample_lines, resample_search
@@ -15,9 +15,10 @@ from synthesis import quaternion as Q
 from synthesis.grid import Axis, Grid
 
 F64 = NDArray[np.float64]
+Floats = NDArray[np.floating]
 
 
-def field(prm: F64) -> tuple[F64, F64]:
+def field(prm: F64) -> tuple[F64, Floats]:
     """A smooth known pose field over (x, y[, z]): positions (..., 2, 3), rotations (..., 2, 4)."""
     x, y = prm[..., 0], prm[..., 1]
     z = prm[..., 2] if prm.shape[-1] > 2 else 0.0 * x
@@ -28,7 +29,7 @@ def field(prm: F64) -> tuple[F64, F64]:
     return pos, ori
 
 
-def cylinder(prm: F64) -> tuple[F64, F64]:
+def cylinder(prm: F64) -> tuple[F64, Floats]:
     """A field over (x, r, angle) that is periodic in the angle: a point on a cylinder."""
     x, r, a = prm[..., 0], prm[..., 1], prm[..., 2]
     pos = np.stack([x, r * np.cos(a), r * np.sin(a)], -1)[..., None, :]
@@ -36,7 +37,7 @@ def cylinder(prm: F64) -> tuple[F64, F64]:
     return pos, ori
 
 
-def rot_err(a: F64, b: F64) -> float:
+def rot_err(a: Floats, b: Floats) -> float:
     return float(2 * np.arccos(np.clip(np.abs(np.sum(a * b, -1)), 0, 1)).max())
 
 
@@ -88,7 +89,8 @@ def test_data_on_the_grid_comes_back_exactly(grid: Grid, method: str) -> None:
     sign = np.sign(np.sum(q1 * gq, -1, keepdims=True))
     np.testing.assert_allclose(q1, sign * gq, rtol=0, atol=1e-15)  # same rotation, unit norm
     np.testing.assert_array_equal(r.scalars["durations"], grid.nodes()[..., :1] * 2 + 1)
-    assert r.residual.position_max == 0.0 and r.residual.outside == 0
+    # The runtime's lerp (a + u (b - a)) is exact only up to rounding at u = 1.
+    assert r.residual.position_max <= 1e-12 and r.residual.outside == 0
     # Hemisphere-aligned across the grid, inputs untouched, outputs read-only.
     ref = r.orientations[(0,) * grid.ndim]
     assert np.all(np.sum(r.orientations * ref, -1) >= 0)
@@ -220,8 +222,36 @@ def test_cylindrical_search_wraps_around_the_angle() -> None:
     gp, gq = cylinder(CYL.nodes())
     assert np.abs(r.positions - gp).max() < 0.03 and rot_err(r.orientations, gq) < 0.02
     # The periodic distance: the examples near 2 pi surround angle node 0 from below.
-    # 8 angle nodes: the chord of a unit circle misses it by 1 - cos(pi / 8) = 0.076 m.
-    assert r.residual.outside > 0 and 0.03 < r.residual.position_max < 1 - np.cos(np.pi / 8)
+    # The residual is the runtime's Catmull-Rom along the angle, which follows the circle far
+    # better than a chord between 8 nodes (that misses it by 1 - cos(pi / 8) = 0.076 m).
+    assert r.residual.outside > 0 and 0.0 < r.residual.position_max < 0.03
+
+
+def test_residual_on_a_periodic_axis_is_the_runtime_cubic() -> None:
+    """The residual uses the Catmull-Rom the clients run on a periodic axis, not a lerp."""
+    axis = Axis("angle", 0.0, 2 * np.pi, 6, periodic=True, unit="rad")
+    grid = Grid((axis,))
+    between = np.array([0.3, 1.5, 2.9, 4.0, 5.9])  # off the nodes, one near the wrap
+    angles = np.concatenate((axis.values, between))
+    pos = np.stack([np.cos(angles), np.sin(angles), 0 * angles], -1)[:, None, :]
+    ori = Q.from_axis_angle(np.array([0.0, 0.0, 1.0]), angles)[:, None, :]
+    r = resample_lines(angles[:, None], pos, ori, grid)
+    nodes = np.stack([np.cos(axis.values), np.sin(axis.values), 0 * axis.values], -1)
+    # Independent references at the off-node examples: uniform Catmull-Rom and the chord.
+    s = between / axis.spacing
+    i = np.floor(s).astype(int)
+    u = (s - i)[:, None]
+    p_m1, p0, p1, p2 = (nodes[(i + k) % axis.count] for k in (-1, 0, 1, 2))
+    cubic = 0.5 * (2 * p0 + (p1 - p_m1) * u + (2 * p_m1 - 5 * p0 + 4 * p1 - p2) * u ** 2
+                   + (3 * p0 - p_m1 - 3 * p1 + p2) * u ** 3)
+    chord = (1 - u) * p0 + u * p1
+    want = np.linalg.norm(cubic - pos[6:, 0], axis=-1)
+    lerp_err = np.linalg.norm(chord - pos[6:, 0], axis=-1)
+    assert lerp_err.max() > 0.05 > want.max()  # the two residuals really differ here
+    np.testing.assert_allclose(r.residual.per_example[6:], want, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(r.residual.per_example[:6], 0.0, atol=1e-12)
+    assert r.residual.position_max == pytest.approx(want.max(), abs=1e-9)
+    assert r.residual.orientation_max < 1e-6  # one axis, even nodes: exact in angle
 
 
 # --------------------------------------------------------------------------- refusal
