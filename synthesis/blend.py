@@ -193,16 +193,22 @@ def slerp_components(a: Quat, b: Quat, u: Array) -> Quat:
     Not normalised (unit up to rounding; the tree normalises once at the end). Exact at
     u = 0 and at u = 1 (the aligned b). Branch-free: ``np.where`` on random masks costs
     ~20x an arithmetic pass, so signs are multiplied in and the ends pinned only if present.
-    For tiny angles the weights tend to (1 - u, u), the lerp, with no division by ~0.
+
+    Near identity: in float32 the dot of two rotations less than ~5e-4 rad apart rounds to
+    exactly 1, so ``theta = 0`` and ``sin(theta) = 0``. The weight
+    ``w1 = (sin(u theta) + u eps) / (sin(theta) + eps)`` (eps = 1e-30) is then exactly
+    ``u`` (and ``w0 = 1 - u``), the lerp, which matches slerp to O(theta^3); for any
+    representable angle eps is far below rounding. A merely rounded ``theta`` (d a few ulps
+    below 1) is harmless: the weights depend on it only at O(theta^2).
     """
     d = _dot(a, b)
     sgn = np.copysign(_ONE, d)
     d = np.minimum(np.abs(d), _ONE)
     theta = np.arccos(d)
     # (1 - d)(1 + d) keeps sin(theta) accurate near d = 1, where 1 - d*d cancels.
-    inv_sin = _ONE / np.maximum(np.sqrt((_ONE - d) * (_ONE + d)), _TINY)
+    sin_t = np.sqrt((_ONE - d) * (_ONE + d))
     ut = u * theta
-    w1 = np.sin(ut) * inv_sin
+    w1 = (np.sin(ut) + u * _TINY) / (sin_t + _TINY)
     w0 = np.cos(ut) - d * w1
     w1 = w1 * sgn
     out: Quat = [w0 * x + w1 * y for x, y in zip(a, b)]

@@ -9,8 +9,10 @@ effector's model-space position x, y, z) and how fast the effector travels.
 :class:`PathSampler` evaluates N avatars per call, all at once:
 
 1. every avatar's polyline (``text_path`` / ``helix_path``) is built once per distinct
-   (path, params, text) and cached; the padded :class:`~synthesis.paths.PathBatch` of the
-   whole frame is cached too, so a steady frame does no per-avatar Python work;
+   (path, params, text) and cached; the padded rows of the whole frame
+   (:class:`~synthesis.paths.PathRows`) are kept between calls and only the rows of avatars
+   whose spec changed are rebuilt, so a steady frame does no per-avatar Python work and a
+   dragged avatar costs only its own polyline;
 2. the batch is sampled at every avatar's time (one vectorised call) -> effector targets;
 3. the base family is synthesized at those targets (one batched ``FrameSampler`` call);
 4. the paper's *iterative accuracy optimisation*: a few damped Gauss-Newton iterations on
@@ -33,7 +35,7 @@ from .constraints import enforce_limb_lengths
 from .frame import FrameMode, FrameSampler
 from .grid import Axis, Grid
 from .motion import MotionType
-from .paths import Font, PathBatch, helix_path, text_path
+from .paths import Font, PathBatch, PathRows, helix_path, text_path
 from .pose import Pose
 from .skeleton import Skeleton
 from .solve import solve_params
@@ -232,8 +234,12 @@ class PathSampler:
         self._lower = np.min([lo for _, lo, _ in families], axis=0)
         self._upper = np.max([hi for _, _, hi in families], axis=0)
         self._polylines: dict[tuple[int, bytes, str], tuple[F64, F64]] = {}
-        self._batch_key: tuple[bytes, bytes, tuple[str, ...]] | None = None
-        self._batch: PathBatch | None = None
+        # The previous call's specs and padded paths: a new call rebuilds only the rows
+        # whose path, params or text changed (see ``_batch_of``).
+        self._rows: PathRows | None = None
+        self._spec_pi = np.zeros(0, dtype=np.intp)
+        self._spec_prm = np.zeros((0, 0))
+        self._spec_txt: tuple[str, ...] = ()
 
     # ------------------------------------------------------------------ validation
 
@@ -282,17 +288,33 @@ class PathSampler:
         path_index: (N,) ints into ``paths``; params: (N, P); texts: N strings.
         """
         pi, prm, txt, _ = self._check(path_index, params, texts, np.zeros(len(texts)))
-        return self._batch_of(pi, prm, txt)
+        batch = self._batch_of(pi, prm, txt)
+        # A copy: the cached rows are updated in place by later calls.
+        return PathBatch(batch.points.copy(), batch.times.copy())
 
     def _batch_of(self, pi: NDArray[np.intp], prm: F64, txt: tuple[str, ...]) -> PathBatch:
-        key = (pi.tobytes(), prm.tobytes(), txt)
-        if self._batch is not None and key == self._batch_key:
-            return self._batch
-        # Runs only when some avatar's spec changed (rare), not every frame.
-        batch = PathBatch.from_paths([self._polyline(int(k), prm[i], txt[i])
-                                      for i, k in enumerate(pi)])
-        self._batch_key, self._batch = key, batch
-        return batch
+        """The padded paths of this call (a view of the cached rows, valid until the next).
+
+        A steady frame compares the specs with the previous call's in a few vectorised
+        passes (the text tuples compare in C, short-cutting on identical strings) and does
+        no per-avatar Python work; a frame where m avatars changed builds (or looks up)
+        only their m polylines. A change of N rebuilds every row.
+        """
+        rows = self._rows
+        if rows is None or pi.shape != self._spec_pi.shape or prm.shape != self._spec_prm.shape:
+            rows = PathRows([self._polyline(int(k), prm[i], txt[i]) for i, k in enumerate(pi)])
+            self._rows = rows
+        else:
+            changed = (pi != self._spec_pi) | np.any(prm != self._spec_prm, axis=1)
+            if txt != self._spec_txt:
+                changed |= (np.array(txt, dtype=object)
+                            != np.array(self._spec_txt, dtype=object))
+            idx = np.flatnonzero(changed)
+            if idx.size == 0:
+                return rows.batch()
+            rows.replace(idx, [self._polyline(int(pi[i]), prm[i], txt[i]) for i in idx])
+        self._spec_pi, self._spec_prm, self._spec_txt = pi.copy(), prm.copy(), txt
+        return rows.batch()
 
     def durations(self, path_index: ArrayLike, params: ArrayLike,
                   texts: Sequence[str]) -> F64:

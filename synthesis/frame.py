@@ -36,6 +36,7 @@ aligning them on the fly (the same numbers, slower).
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -301,24 +302,30 @@ def _gather(c: _Compiled, cell: NDArray[np.intp], rows: NDArray[np.intp],
     return np.ascontiguousarray(blk.transpose(0, 1, 2, 4, 3))
 
 
-_SAMPLERS: dict[tuple[int, ...], FrameSampler] = {}
+# Samplers of the most recently used motion tuples, least recently used first. Each holds
+# block tables of up to ``_MAX_TABLE_BYTES`` per motion type, so the cache stays small.
+_SAMPLER_CACHE_SIZE = 4
+_SAMPLERS: OrderedDict[tuple[int, ...], FrameSampler] = OrderedDict()
 
 
 def synthesize_frame(motions: Sequence[MotionType], motion: ArrayLike, params: ArrayLike,
                      time: ArrayLike, mode: FrameMode = "fast") -> Pose:
     """Functional form of ``FrameSampler(motions)(motion, params, time, mode)``.
 
-    The sampler of a tuple of motion types is built on first use and kept (keyed by the
-    objects' identities, which the cache entry keeps alive). Arguments and result as in
-    ``FrameSampler.__call__``.
+    The sampler of a tuple of motion types is built on first use and kept in a small LRU
+    cache of the 4 most recently used tuples (keyed by the objects' identities, which the
+    entry keeps alive; memory is bounded by 4 samplers, each up to 256 MiB of block table
+    per motion type). For more databases, or to control memory, build ``FrameSampler``
+    objects and keep them. Arguments and result as in ``FrameSampler.__call__``.
     """
     key = tuple(id(m) for m in motions)
     sampler = _SAMPLERS.get(key)
     if sampler is None or any(a is not b for a, b in zip(sampler.motions, motions)):
-        if len(_SAMPLERS) >= 16:
-            _SAMPLERS.clear()
         sampler = FrameSampler(motions)
         _SAMPLERS[key] = sampler
+        while len(_SAMPLERS) > _SAMPLER_CACHE_SIZE:
+            _SAMPLERS.popitem(last=False)
+    _SAMPLERS.move_to_end(key)
     return sampler(motion, params, time, mode)
 
 

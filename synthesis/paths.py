@@ -9,12 +9,13 @@ vectorised call, and the sampled points become the parameters of a static pose f
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Font", "PathBatch", "helix_path", "layout_text", "text_path"]
+__all__ = ["Font", "PathBatch", "PathRows", "helix_path", "layout_text", "text_path"]
 
 F64 = NDArray[np.float64]
 
@@ -146,18 +147,12 @@ class PathBatch:
     times: F64
 
     @classmethod
-    def from_paths(cls, paths: list[tuple[F64, F64]]) -> PathBatch:
+    def from_paths(cls, paths: Sequence[tuple[F64, F64]]) -> PathBatch:
         """Pad ``[(vertices (K_i, 3), times (K_i,)), ...]`` into one batch."""
         if not paths:
             return cls(np.zeros((0, 1, 3)), np.zeros((0, 1)))
-        k = max(len(t) for _, t in paths)
-        pts = np.empty((len(paths), k, 3))
-        ts = np.empty((len(paths), k))
-        for i, (p, t) in enumerate(paths):
-            pts[i, : len(t)] = p
-            pts[i, len(t):] = p[-1]
-            ts[i, : len(t)] = t
-            ts[i, len(t):] = t[-1]
+        lengths = _lengths(paths)
+        pts, ts = _pad(paths, lengths, int(lengths.max()))
         return cls(pts, ts)
 
     @property
@@ -181,3 +176,72 @@ class PathBatch:
         p0 = self.points[rows, i]
         out: F64 = p0 + u[:, None] * (self.points[rows, i + 1] - p0)
         return out
+
+
+def _lengths(paths: Sequence[tuple[F64, F64]]) -> NDArray[np.intp]:
+    return np.fromiter((len(t) for _, t in paths), dtype=np.intp, count=len(paths))
+
+
+def _pad(paths: Sequence[tuple[F64, F64]], lengths: NDArray[np.intp],
+         k: int) -> tuple[F64, F64]:
+    """Paths padded to ``k`` vertices: points (m, k, 3), times (m, k); needs k >= lengths.
+
+    One concatenation and one gather: row i reads vertex ``min(j, K_i - 1)`` of its path,
+    so the padding repeats the last vertex and time with no per-path Python work.
+    """
+    starts = np.cumsum(lengths) - lengths
+    idx = starts[:, None] + np.minimum(np.arange(k), lengths[:, None] - 1)
+    pts = np.concatenate([p for p, _ in paths])[idx]
+    ts = np.concatenate([t for _, t in paths])[idx]
+    return pts, ts
+
+
+class PathRows:
+    """The padded paths of N avatars kept between frames, rows replaced when specs change.
+
+    A mutable cache owned by one sampler (like an output buffer): ``replace`` rebuilds only
+    the given rows, so an avatar dragged interactively costs its own polyline and a few
+    vectorised array passes, not a rebuild of all N. points: (N, K, 3) metres, model space;
+    times: (N, K) seconds; lengths: (N,) real vertex counts (the rest repeats the last).
+    K grows when a longer path arrives and shrinks when the longest path becomes less than
+    half of it, since per-frame sampling costs O(N K).
+    """
+
+    def __init__(self, paths: Sequence[tuple[F64, F64]]) -> None:
+        batch = PathBatch.from_paths(paths)
+        self.points: F64 = batch.points
+        self.times: F64 = batch.times
+        self.lengths: NDArray[np.intp] = _lengths(paths) if paths else np.zeros(0, np.intp)
+
+    def batch(self) -> PathBatch:
+        """A PathBatch *view* of the rows: valid until the next ``replace``."""
+        return PathBatch(self.points, self.times)
+
+    def replace(self, rows: NDArray[np.intp], paths: Sequence[tuple[F64, F64]]) -> None:
+        """Put ``paths[i]`` (vertices (K_i, 3), times (K_i,)) into row ``rows[i]``.
+
+        rows: (m,) distinct row indices in ``0..N-1``; paths: m polylines.
+        """
+        rows = np.asarray(rows, dtype=np.intp)
+        n = self.times.shape[0]
+        if rows.shape != (len(paths),) or np.any((rows < 0) | (rows >= n)):
+            raise ValueError(f"Expected `rows` to be {len(paths)} indices in [0, {n}), "
+                             f"got shape {rows.shape}")
+        if rows.size == 0:
+            return
+        lengths = _lengths(paths)
+        k = self.times.shape[1]
+        need = int(lengths.max())
+        if need > k:
+            # Grow: the new columns repeat every row's last vertex (still a valid padding).
+            self.points = np.concatenate(
+                (self.points, np.repeat(self.points[:, -1:], need - k, axis=1)), axis=1)
+            self.times = np.concatenate(
+                (self.times, np.repeat(self.times[:, -1:], need - k, axis=1)), axis=1)
+            k = need
+        self.points[rows], self.times[rows] = _pad(paths, lengths, k)
+        self.lengths[rows] = lengths
+        longest = max(int(self.lengths.max()), 1)
+        if 2 * longest < k:
+            self.points = np.ascontiguousarray(self.points[:, :longest])
+            self.times = np.ascontiguousarray(self.times[:, :longest])

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation, Slerp  # type: ignore[import-untyped]
 
 from synthesis.bench import random_motion
 from synthesis.blend import (
@@ -35,7 +35,12 @@ def _grid(p: int) -> Grid:
 CYLINDER = Grid((Axis("x", 0.0, 1.0, 2), Axis("r", 0.2, 0.6, 2),
                  Axis("angle", 0.0, TAU, 6, periodic=True)))
 CUBIC_LINEAR = Grid((Axis("a", 0.0, 1.0, 4, interpolation="cubic"), Axis("b", 0.0, 2.0, 3)))
-GRIDS = [_grid(1), _grid(2), _grid(3), _grid(4), CYLINDER, CUBIC_LINEAR]
+# p = 5 with a periodic axis (window 2^4 * 4 = 64) and p = 6 all linear (window 64).
+P5 = Grid((Axis("a", 0.0, 1.0, 2), Axis("b", -1.0, 1.0, 3),
+           Axis("angle", 0.0, TAU, 4, periodic=True), Axis("c", 0.0, 2.0, 2),
+           Axis("d", 1.0, 2.0, 3)))
+P6 = Grid(tuple(Axis(f"a{k}", -1.0 + k, 1.0 + k, c) for k, c in enumerate([2, 3, 2, 2, 3, 2])))
+GRIDS = [_grid(1), _grid(2), _grid(3), _grid(4), CYLINDER, CUBIC_LINEAR, P5, P6]
 
 
 def _nodes(m: MotionType) -> tuple[np.ndarray, Pose]:
@@ -64,7 +69,7 @@ def test_window_wraps_on_periodic_and_clamps_cubic_linear() -> None:
     assert reduction_order(Grid((CYLINDER.axes[2], CYLINDER.axes[0]))) == (1, 0)
 
 
-@given(st.integers(0, 5), st.integers(0, 2**31 - 1))
+@given(st.integers(0, len(GRIDS) - 1), st.integers(0, 2**31 - 1))
 @settings(max_examples=30, deadline=None)
 def test_corner_weights_sum_to_one(g: int, seed: int) -> None:
     grid = GRIDS[g]
@@ -106,6 +111,68 @@ def test_exact_p2_is_a_lerp_of_lerps() -> None:
     want_p = (1 - b[..., None]) * ((1 - a[..., None]) * p[0, 0] + a[..., None] * p[1, 0]) \
         + b[..., None] * ((1 - a[..., None]) * p[0, 1] + a[..., None] * p[1, 1])
     assert got.allclose(Pose(want_p, want_q), atol=2e-6)
+
+
+def _reference_tree(grid: Grid, m: MotionType, prm: np.ndarray) -> Pose:
+    """Independent float64 reference of the exact tree on an all-linear grid.
+
+    Finds each point's cell by hand (no ``Grid.locate``), then reduces the 2^p corners one
+    axis at a time, axis 0 first: plain lerp for positions, scipy ``Slerp`` for
+    orientations. prm: (N, p). Returns a Pose (N, S, ...) float64.
+    """
+    p = grid.ndim
+    pos = m.positions[..., 0, :, :].astype(np.float64)              # (*G, S, 3)
+    ori = m.orientations[..., 0, :, :].astype(np.float64)           # (*G, S, 4)
+    out_p, out_q = [], []
+    for x in prm:
+        lower, u = [], []
+        for a, v in zip(grid.axes, x, strict=True):
+            i = min(int(np.floor((v - a.lo) / a.spacing)), a.count - 2)
+            lower.append(i)
+            u.append((v - (a.lo + i * a.spacing)) / a.spacing)
+        cell = tuple(slice(i, i + 2) for i in lower)
+        cp, cq = pos[cell], ori[cell]                                # (2,)*p + (S, C)
+        for k in range(p):
+            cp = (1.0 - u[k]) * cp[0] + u[k] * cp[1]
+            q0 = cq[0].reshape(-1, 4)
+            q1 = cq[1].reshape(-1, 4)
+            q = [Slerp([0.0, 1.0], Rotation.from_quat(np.stack((a, b))))(u[k]).as_quat()
+                 for a, b in zip(q0, q1, strict=True)]
+            cq = np.reshape(q, cq.shape[1:])
+        out_p.append(cp)
+        out_q.append(cq)
+    return Pose(np.array(out_p), np.array(out_q))
+
+
+@pytest.mark.parametrize("counts", [(3, 2), (2, 3, 3)], ids=["p2", "p3"])
+def test_exact_tree_matches_an_independent_axis_by_axis_reference(counts: tuple[int, ...]) -> None:
+    grid = Grid(tuple(Axis(f"a{k}", 0.5 * k, 1.0 + k, c) for k, c in enumerate(counts)))
+    m = random_motion(grid, segments=5, seed=sum(counts), spread=0.6)
+    rng = np.random.default_rng(len(counts))
+    lo = np.array([a.lo for a in grid.axes])
+    hi = np.array([a.hi for a in grid.axes])
+    prm = rng.uniform(lo, hi, size=(24, grid.ndim))
+    got = synthesize_pose(m, prm, "exact")
+    want = _reference_tree(grid, m, prm)
+    np.testing.assert_allclose(got.positions, want.positions, atol=2e-6)
+    # Rotation angle between result and reference, radians (sign-free).
+    err = (Rotation.from_quat(got.orientations.reshape(-1, 4).astype(np.float64)).inv()
+           * Rotation.from_quat(want.orientations.reshape(-1, 4))).magnitude()
+    assert err.max() < 2e-6, err.max()
+    # The order matters for orientations: reducing the last axis first is measurably different.
+    swapped = Grid(grid.axes[::-1])
+    mt = MotionType(name="t", kind="pose", grid=swapped,
+                    positions=np.ascontiguousarray(np.moveaxis(m.positions, range(grid.ndim),
+                                                               range(grid.ndim)[::-1])),
+                    orientations=np.ascontiguousarray(np.moveaxis(
+                        m.orientations, range(grid.ndim), range(grid.ndim)[::-1])),
+                    durations=np.zeros(swapped.shape + (0,), np.float32), boundaries=(0,),
+                    displacement=np.zeros(swapped.shape + (3,), np.float32))
+    other = synthesize_pose(mt, prm[:, ::-1], "exact")
+    np.testing.assert_allclose(other.positions, want.positions, atol=2e-6)
+    diff = (Rotation.from_quat(other.orientations.reshape(-1, 4).astype(np.float64)).inv()
+            * Rotation.from_quat(want.orientations.reshape(-1, 4))).magnitude()
+    assert diff.max() > 1e2 * err.max(), (diff.max(), err.max())
 
 
 def test_symmetric_at_cell_centres() -> None:

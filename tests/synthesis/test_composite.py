@@ -151,9 +151,69 @@ def test_deterministic_and_cached(db: Database, sampler: PathSampler) -> None:
     for other in (b, c):
         np.testing.assert_array_equal(a.positions, other.positions)
         np.testing.assert_array_equal(a.orientations, other.orientations)
-    assert sampler.batch([0, 1], prm, ["hello", ""]) is sampler.batch([0, 1], prm, ["hello", ""])
+    first = sampler.batch([0, 1], prm, ["hello", ""])
+    np.testing.assert_array_equal(first.points, sampler.batch([0, 1], prm, ["hello", ""]).points)
+    # A returned batch is the caller's: later calls with other specs do not change it.
+    kept = first.points.copy()
+    sampler.batch([0, 1], prm, ["hi", ""])
+    np.testing.assert_array_equal(first.points, kept)
     assert sampler([0], prm[:1], [""], [0.0]).positions.shape[0] == 1
     assert sampler([], np.zeros((0, 6)), [], []).positions.shape == (0, db.skeleton.size, 3)
+
+
+class _Counting(PathSampler):
+    """Counts the per-avatar polyline look-ups (the only per-avatar Python work)."""
+
+    calls = 0
+
+    def _polyline(self, k: int, params: np.ndarray, text: str) -> tuple[np.ndarray, np.ndarray]:
+        self.calls += 1
+        return super()._polyline(k, params, text)
+
+
+def _specs(n: int) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    rng = np.random.default_rng(9)
+    kinds = np.arange(n) % 2
+    prm = np.where(kinds[:, None] == 0, _pad(BOARD, 1), HELIX[None]).astype(np.float64)
+    prm[:, 0] += rng.uniform(-0.02, 0.02, n)
+    texts = [("hello", "abc", "marionet")[i % 3] if k == 0 else "" for i, k in enumerate(kinds)]
+    return kinds, prm, texts
+
+
+def test_a_changed_spec_rebuilds_only_its_row(db: Database) -> None:
+    n = 40
+    kinds, prm, texts = _specs(n)
+    t = np.linspace(0.0, 4.0, n)
+    counting = _Counting(db.motions, db.paths, db.font(), db.skeleton)
+    counting.targets(kinds, prm, texts, t)
+    assert counting.calls == n
+    counting.calls = 0
+    counting.targets(kinds, prm.copy(), list(texts), t)          # steady: equal specs
+    assert counting.calls == 0
+    edits: list[tuple[str, int]] = [("drag", 3), ("text", 0), ("longer", 2), ("kind", 5),
+                                    ("shorter", 2)]
+    for what, i in edits:
+        if what == "drag":
+            prm[i, 0] += 1e-3
+        elif what == "text":
+            texts[i] = "wiley hahn"
+        elif what == "longer":
+            texts[i] = "interpolation synthesis"                  # grows the padding
+        elif what == "kind":
+            kinds[i], prm[i] = 0, _pad(BOARD, 1)[0]
+            texts[i] = "hi"
+        else:
+            texts[i] = "a"                                       # may shrink it again
+        counting.calls = 0
+        got = counting.targets(kinds, prm, texts, t)
+        assert counting.calls == 1, what
+        fresh = PathSampler(db.motions, db.paths, db.font(), db.skeleton)
+        np.testing.assert_array_equal(got, fresh.targets(kinds, prm, texts, t))
+        np.testing.assert_array_equal(counting.durations(kinds, prm, texts),
+                                      fresh.durations(kinds, prm, texts))
+    counting.calls = 0
+    counting.targets(kinds[:-1], prm[:-1], texts[:-1], t[:-1])   # N changed: all rebuilt
+    assert counting.calls == n - 1
 
 
 def test_rejects_bad_input(db: Database, sampler: PathSampler) -> None:

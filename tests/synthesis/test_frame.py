@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation  # type: ignore[import-untyped]
 
+from synthesis import frame
 from synthesis.bench import random_motion
 from synthesis.blend import synthesize_pose
 from synthesis.frame import FrameSampler, place, synthesize_frame
@@ -177,3 +178,28 @@ def test_validation_at_the_edge() -> None:
         FrameSampler([_pose_family(), random_motion(G1, S + 1)])
     empty = sampler([], np.zeros((0, 3)), [])
     assert empty.positions.shape == (0, S, 3)
+
+
+def test_synthesize_frame_keeps_a_small_lru_of_samplers() -> None:
+    frame._SAMPLERS.clear()
+    tuples = [[random_motion(G1, S, seed=20 + k)] for k in range(6)]
+
+    def call(k: int) -> None:
+        synthesize_frame(tuples[k], [0], [[0.0]], [0.0])
+
+    def cached() -> list[MotionType]:
+        return [s.motions[0] for s in frame._SAMPLERS.values()]
+
+    for k in range(4):
+        call(k)
+    first = frame._SAMPLERS[(id(tuples[0][0]),)]
+    call(0)                                          # 0 is now the most recently used
+    call(4)                                          # evicts 1, the least recently used
+    assert len(frame._SAMPLERS) == 4
+    assert cached() == [tuples[k][0] for k in (2, 3, 0, 4)]
+    assert frame._SAMPLERS[(id(tuples[0][0]),)] is first      # reused, not rebuilt
+    for k in range(6):
+        call(k)
+    assert len(frame._SAMPLERS) == 4
+    assert cached() == [tuples[k][0] for k in (2, 3, 4, 5)]
+    frame._SAMPLERS.clear()

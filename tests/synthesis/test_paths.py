@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from synthesis.paths import Font, PathBatch, helix_path, layout_text, text_path
+from synthesis.paths import Font, PathBatch, PathRows, helix_path, layout_text, text_path
 
 
 def two_letter_font() -> Font:
@@ -68,6 +68,59 @@ def test_batch_sampling_matches_per_path_interpolation() -> None:
         want = np.array([np.interp(query[i], t, p[:, c]) for c in range(3)])
         np.testing.assert_allclose(got[i], want, atol=1e-12)
     np.testing.assert_allclose(batch.durations, [t[-1] for _, t in paths])
+
+
+def _random_paths(rng: np.random.Generator, lengths: list[int]) -> list[tuple[np.ndarray,
+                                                                             np.ndarray]]:
+    out = []
+    for k in lengths:
+        t = np.concatenate(([0.0], np.cumsum(rng.uniform(0.1, 1.0, size=k - 1))))
+        out.append((rng.normal(size=(k, 3)), t))
+    return out
+
+
+def test_padding_repeats_each_paths_last_vertex_and_time() -> None:
+    paths = _random_paths(np.random.default_rng(1), [1, 4, 2])
+    batch = PathBatch.from_paths(paths)
+    assert batch.points.shape == (3, 4, 3) and batch.times.shape == (3, 4)
+    for i, (p, t) in enumerate(paths):
+        k = len(t)
+        np.testing.assert_array_equal(batch.points[i, :k], p)
+        np.testing.assert_array_equal(batch.times[i, :k], t)
+        np.testing.assert_array_equal(batch.points[i, k:], np.broadcast_to(p[-1], (4 - k, 3)))
+        np.testing.assert_array_equal(batch.times[i, k:], np.full(4 - k, t[-1]))
+    assert PathBatch.from_paths([]).points.shape == (0, 1, 3)
+
+
+def test_path_rows_replace_matches_a_fresh_batch() -> None:
+    rng = np.random.default_rng(2)
+    paths = _random_paths(rng, [3, 7, 5, 2, 6])
+    rows = PathRows(paths)
+    query = rng.uniform(-0.5, 8.0, size=(20, 5))
+    # A longer path (grows K), a shorter one, two at once, then shrink below K / 2.
+    for idx, lengths in (([1], [12]), ([3], [1]), ([0, 4], [4, 9]), ([1, 4], [2, 3])):
+        new = _random_paths(rng, lengths)
+        for i, path in zip(idx, new, strict=True):
+            paths[i] = path
+        rows.replace(np.array(idx), new)
+        fresh = PathBatch.from_paths(paths)
+        k = fresh.times.shape[1]
+        got = rows.batch()
+        assert got.times.shape[1] >= k
+        np.testing.assert_array_equal(got.points[:, :k], fresh.points)
+        np.testing.assert_array_equal(got.times[:, :k], fresh.times)
+        np.testing.assert_array_equal(got.times[:, k:], np.repeat(fresh.times[:, -1:],
+                                                                  got.times.shape[1] - k, 1))
+        for q in query:
+            np.testing.assert_array_equal(got.sample(q), fresh.sample(q))
+        np.testing.assert_array_equal(rows.lengths, [len(t) for _, t in paths])
+    assert rows.batch().times.shape[1] < 12          # shrunk once the 12-vertex path left
+    rows.replace(np.zeros(0, dtype=np.intp), [])       # no rows: nothing changes
+    np.testing.assert_array_equal(rows.batch().times, got.times)
+    with pytest.raises(ValueError, match="rows"):
+        rows.replace(np.array([5]), _random_paths(rng, [2]))
+    with pytest.raises(ValueError, match="rows"):
+        rows.replace(np.array([0, 1]), _random_paths(rng, [2]))
 
 
 def test_font_rejects_inconsistent_strokes() -> None:

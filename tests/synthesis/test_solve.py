@@ -9,7 +9,12 @@ from hypothesis import strategies as st
 from numpy.typing import NDArray
 
 from synthesis import quaternion as quat
+from synthesis.blend import synthesize_pose
 from synthesis.constraints import enforce_limb_lengths
+from synthesis.frame import FrameSampler
+from synthesis.grid import Axis, Grid
+from synthesis.kinematics import forward
+from synthesis.motion import MotionType
 from synthesis.pose import Pose
 from synthesis.skeleton import Skeleton
 from synthesis.solve import solve_params
@@ -99,6 +104,70 @@ def test_gauss_newton_hits_the_hand_target_below_1mm_in_5_iterations() -> None:
     np.testing.assert_allclose(np.linalg.norm(hand_model(res.params) - tgt, axis=-1),
                                res.residual, atol=1e-12)
     assert np.all(res.params >= LO) and np.all(res.params <= HI)
+
+
+# ----------------------------------------------------------------- the grid's own synthesis
+# The same arm, but the grid parameters are joint angles (shoulder yaw about +Y, shoulder
+# pitch about +X, elbow flexion about +X), radians: the hand is a nonlinear function of
+# them (forward kinematics). The examples are the exact poses at the nodes of a coarse
+# 3 x 3 x 3 grid; the model is the grid's own synthesis (``synthesize_pose`` / the
+# ``FrameSampler``, slerp tree and lerps) followed by limb-length enforcement.
+
+ANGLE_GRID = Grid((Axis("yaw", -0.6, 0.6, 3), Axis("pitch", 0.3, 1.5, 3),
+                   Axis("elbow", 0.2, 1.4, 3)))
+ANGLE_LO = np.array([a.lo for a in ANGLE_GRID.axes])
+ANGLE_HI = np.array([a.hi for a in ANGLE_GRID.axes])
+
+
+def arm_fk(angles: NDArray[np.float64]) -> Pose:
+    """Forward kinematics of ``angles (..., 3)`` radians -> the exact arm Pose (..., 3, ...)."""
+    y, x = np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0])
+    shoulder = quat.multiply(quat.from_axis_angle(y, angles[..., 0]),
+                             quat.from_axis_angle(x, angles[..., 1]))
+    elbow = quat.from_axis_angle(x, angles[..., 2])
+    local = np.stack((shoulder, elbow, quat.identity(angles.shape[:-1], np.float64)), axis=-2)
+    return forward(ARM, local, np.zeros(angles.shape[:-1] + (3,)))
+
+
+def angle_family() -> MotionType:
+    nodes = ANGLE_GRID.nodes()                                        # (3, 3, 3, 3)
+    ex = arm_fk(nodes)
+    g = ANGLE_GRID.shape
+    return MotionType(name="arm-angles", kind="pose", grid=ANGLE_GRID,
+                      positions=ex.positions.reshape(g + (1, ARM.size, 3)),
+                      orientations=ex.orientations.reshape(g + (1, ARM.size, 4)),
+                      durations=np.zeros(g + (0,), np.float32), boundaries=(0,),
+                      displacement=np.zeros(g + (3,), np.float32), effectors=(2,))
+
+
+@pytest.mark.parametrize("via", ["synthesize_pose-exact", "synthesize_pose-fast",
+                                 "FrameSampler-exact"])
+def test_solver_corrects_the_grids_own_synthesis_below_1mm(via: str) -> None:
+    family = angle_family()
+    sampler = FrameSampler([family])
+
+    def model(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        if via.startswith("FrameSampler"):
+            pose = sampler(np.zeros(len(x), int), x, np.zeros(len(x)), "exact")
+        else:
+            pose = synthesize_pose(family, x, via.split("-")[1])  # type: ignore[arg-type]
+        return np.asarray(enforce_limb_lengths(ARM, pose).positions[:, 2], np.float64)
+
+    rng = np.random.default_rng(7)
+    truth = rng.uniform(ANGLE_LO + 0.05, ANGLE_HI - 0.05, size=(100, 3))
+    tgt = np.asarray(arm_fk(truth).positions[:, 2], np.float64)
+    # The examples come back exactly at the nodes, so the model is the grid's synthesis.
+    nodes = ANGLE_GRID.nodes().reshape(-1, 3)
+    np.testing.assert_allclose(model(nodes), arm_fk(nodes).positions[:, 2], atol=1e-6)
+    # The direct computation (synthesize at the angles that would reach the target) misses.
+    direct = np.linalg.norm(model(truth) - tgt, axis=-1)
+    assert np.median(direct) > 2e-3, np.median(direct)
+    res = solve_params(model, tgt, truth, ANGLE_LO, ANGLE_HI, max_iter=5, tol=1e-4)
+    assert np.all(res.iterations <= 5)
+    assert np.all(res.residual < 1e-3), res.residual.max()
+    np.testing.assert_allclose(np.linalg.norm(model(res.params) - tgt, axis=-1),
+                               res.residual, atol=1e-9)
+    assert np.all(res.params >= ANGLE_LO) and np.all(res.params <= ANGLE_HI)
 
 
 def test_broyden_hits_the_hand_target_below_1mm() -> None:

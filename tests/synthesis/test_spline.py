@@ -40,14 +40,15 @@ def test_vector_matches_hermite_with_catmull_rom_tangents(seed: int, u: float) -
 def test_vector_exact_ends_and_reproduces_lines() -> None:
     rng = np.random.default_rng(0)
     pts = rng.normal(size=(4, 7, 3)).astype(np.float32)
-    got = catmull_rom(*pts, np.zeros(7, np.float32))
+    got = catmull_rom(pts[0], pts[1], pts[2], pts[3], np.zeros(7, np.float32))
     np.testing.assert_array_equal(got, pts[1])
-    np.testing.assert_array_equal(catmull_rom(*pts, np.ones(7, np.float32)), pts[2])
+    np.testing.assert_array_equal(catmull_rom(pts[0], pts[1], pts[2], pts[3], np.ones(7, np.float32)), pts[2])
     assert got.dtype == np.float32
     a, b = rng.normal(size=(2, 3))
     line = np.stack([a + k * b for k in (-1, 0, 1, 2)])
     u = np.linspace(0, 1, 11)
-    got = catmull_rom(*(line[:, None, :]), u)
+    lp = line[:, None, :]
+    got = catmull_rom(lp[0], lp[1], lp[2], lp[3], u)
     np.testing.assert_allclose(got, a + u[:, None] * b, atol=1e-12)
 
 
@@ -65,7 +66,8 @@ def test_quat_on_one_axis_is_the_cubic_of_the_angle(seed: int, u: float) -> None
     angles = np.cumsum(rng.uniform(0.1, 0.8, size=4)) - 1.0
     q = _about_axis(axis, angles)
     got = catmull_rom_quat(q[0], q[1], q[2], q[3], np.array(u))
-    want_angle = catmull_rom(*(angles[:, None]), np.array(u))[0]
+    ap = angles[:, None]
+    want_angle = catmull_rom(ap[0], ap[1], ap[2], ap[3], np.array(u))[0]
     want = _about_axis(axis, np.array(want_angle))
     assert abs(abs(np.dot(got, want)) - 1.0) < 1e-10
 
