@@ -5,7 +5,8 @@ opaque bytes, the sockets belong to the I/O layer.  Byte-level layout of every
 message: ``docs/PROTOCOL.md``.
 
 Typical server use: per connection a :class:`ServerSession`; each tick, one
-:func:`encode_tick` whose bytes go to every LIVE connection.  Typical client use:
+:func:`pack_tick` of the changed avatars' cached :func:`encode_record` bytes,
+whose bytes go to every LIVE connection.  Typical client use:
 a :class:`ClientSession` fed with every received payload.
 """
 
@@ -15,6 +16,7 @@ from .codec import (
     decode_client,
     decode_server,
     encode,
+    encode_placement,
     encode_record,
     encode_tick,
     pack_tick,
@@ -133,6 +135,7 @@ __all__ = [
     "decode_client",
     "decode_server",
     "encode",
+    "encode_placement",
     "encode_record",
     "encode_tick",
     "pack_tick",

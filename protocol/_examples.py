@@ -68,6 +68,18 @@ EXAMPLES: dict[str, tuple[str, object]] = {
         "c2s",
         SpecUpdate(motion=2, params=(0.1,), t0=12.5, placement=_RUN, text="hi"),
     ),
+    "spec_update_avatar": (
+        "c2s",
+        SpecUpdate(motion=3, params=(1.25, 0.5, -2.0), t0=12.5, avatar=7),
+    ),
+    "tick_heartbeat": ("s2c", TickBatch(server_time=13.0)),
+    "tick_placed": (
+        "s2c",
+        TickBatch(
+            server_time=12.55,
+            specs=(Spec(avatar=7, motion=3, params=(1.25, 0.5, -2.0), t0=12.5, placement=_RUN),),
+        ),
+    ),
     "tick": (
         "s2c",
         TickBatch(
@@ -109,7 +121,10 @@ def render(name: str) -> str:
     )
 
 
-_BLOCK = re.compile(r"(<!-- example: (\w+) -->\n)(.*?)(\n<!-- /example -->)", re.DOTALL)
+# A block may be empty (a new example to fill in), but never spans another block's marker.
+_BLOCK = re.compile(
+    r"(<!-- example: (\w+) -->\n)((?:(?!<!-- /?example).)*?)\n?(<!-- /example -->)", re.DOTALL
+)
 
 
 def update_doc(text: str, missing: Callable[[str], None] | None = None) -> str:
@@ -121,7 +136,7 @@ def update_doc(text: str, missing: Callable[[str], None] | None = None) -> str:
             if missing is not None:
                 missing(name)
             return match.group(0)
-        return match.group(1) + render(name) + match.group(4)
+        return match.group(1) + render(name) + "\n" + match.group(4)
 
     return _BLOCK.sub(repl, text)
 

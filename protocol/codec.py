@@ -14,7 +14,9 @@ with tight container limits and no ext types, duplicate keys are refused, and ev
 value is validated by the models.  Every failure is a :class:`~protocol.errors.DecodeError`
 (or subclass) whose ``field`` names the culprit.
 
-A tick is encoded once with :func:`encode_tick` and the same bytes go to every client.
+A tick is encoded once and the same bytes go to every client.  A server that keeps
+each avatar's record bytes (:func:`encode_record`, made once when the spec changes)
+joins them with :func:`pack_tick`; :func:`encode_tick` does both from Specs.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ from .messages import (
     Hello,
     Leave,
     Ping,
+    Placement,
     Pong,
     Ready,
     ServerControl,
@@ -61,6 +64,7 @@ from .messages import (
 )
 
 __all__ = [
+    "FLAG_AVATAR",
     "FLAG_PARAM_COUNT",
     "FLAG_PLACEMENT",
     "FLAG_TEXT",
@@ -70,6 +74,7 @@ __all__ = [
     "decode_client",
     "decode_server",
     "encode",
+    "encode_placement",
     "encode_record",
     "encode_tick",
     "pack_tick",
@@ -85,6 +90,9 @@ FLAG_PARAM_COUNT = 0x0F
 FLAG_PLACEMENT = 0x10
 FLAG_VELOCITY = 0x20
 FLAG_TEXT = 0x40
+#: Bit 7 of a SpecUpdate's flags: a u16 ``avatar`` follows the body.  Reserved (must be
+#: 0) in tick and snapshot records, which lead with the avatar anyway.
+FLAG_AVATAR = 0x80
 _FLAG_RESERVED = 0x80
 
 _TAU = 2.0 * math.pi
@@ -98,6 +106,7 @@ _TICK_HEAD = struct.Struct("<BI")
 # x (int24 mm) | z (int24 mm) << 24 | heading (u16) << 48, one little-endian u64.
 _PLACEMENT = struct.Struct("<Q")
 _VELOCITY = struct.Struct("<hh")
+_AVATAR = struct.Struct("<H")
 _PARAMS = tuple(struct.Struct(f"<{n}e") for n in range(MAX_PARAMS + 1))
 
 _CLIENT_TAGS: dict[str, type[_Control]] = {
@@ -157,32 +166,55 @@ def _bin(payload: bytes) -> bytes:
     return b"\xc6" + n.to_bytes(4, "big") + payload
 
 
-def _pack_spec(head: struct.Struct, lead: int, spec: _SpecFields) -> bytes:
+def encode_placement(placement: Placement) -> bytes:
+    """The wire bytes of ``placement``: 8 bytes, or 12 with a non-zero velocity.
+
+    Two placements with equal bytes look the same to every receiver, so a server
+    compares these to decide whether a placement changed.
+    """
+    x = round(placement.x * 1000.0) & 0xFFFFFF
+    z = round(placement.z * 1000.0) & 0xFFFFFF
+    heading = round(placement.heading / _TAU * 65536.0) % 65536
+    packed = _PLACEMENT.pack(x | z << 24 | heading << 48)
+    vx = round(placement.vx * 100.0)
+    vz = round(placement.vz * 100.0)
+    if vx or vz:  # dead reckoning is rare; a standing avatar pays nothing
+        return packed + _VELOCITY.pack(vx, vz)
+    return packed
+
+
+def _pack_spec(head: struct.Struct, lead: int, spec: _SpecFields,
+               placement: bytes | None, text: str | None, flags: int = 0) -> bytes:
+    # ``placement``: encode_placement() bytes or None (omitted); ``text``: None omits it.
     params = spec.params
-    flags = len(params)
-    tail = [_PARAMS[flags].pack(*params)]
-    placement = spec.placement
+    flags |= len(params)
+    tail = [_PARAMS[len(params)].pack(*params)]
     if placement is not None:
-        flags |= FLAG_PLACEMENT
-        x = round(placement.x * 1000.0) & 0xFFFFFF
-        z = round(placement.z * 1000.0) & 0xFFFFFF
-        heading = round(placement.heading / _TAU * 65536.0) % 65536
-        tail.append(_PLACEMENT.pack(x | z << 24 | heading << 48))
-        vx = round(placement.vx * 100.0)
-        vz = round(placement.vz * 100.0)
-        if vx or vz:  # dead reckoning is rare; a standing avatar pays nothing
-            flags |= FLAG_VELOCITY
-            tail.append(_VELOCITY.pack(vx, vz))
-    if spec.text is not None:
+        flags |= FLAG_PLACEMENT if len(placement) == 8 else FLAG_PLACEMENT | FLAG_VELOCITY
+        tail.append(placement)
+    if text is not None:
         flags |= FLAG_TEXT
-        raw = spec.text.encode("utf-8")
+        raw = text.encode("utf-8")
         tail.append(bytes((len(raw),)) + raw)
     return head.pack(lead, flags, spec.motion, time_to_wire(spec.t0)) + b"".join(tail)
 
 
-def encode_record(spec: Spec) -> bytes:
-    """One tick/snapshot record for ``spec`` (to cache and pass to :func:`pack_tick`)."""
-    return _pack_spec(_RECORD_HEAD, spec.avatar, spec)
+def _placement_of(spec: _SpecFields) -> bytes | None:
+    return None if spec.placement is None else encode_placement(spec.placement)
+
+
+def encode_record(spec: Spec, *, placement: bool | bytes = True, text: bool = True) -> bytes:
+    """One tick/snapshot record for ``spec`` (to cache and pass to :func:`pack_tick`).
+
+    ``placement``: True sends ``spec.placement`` (if set), False omits it
+    ("unchanged"), bytes sends these :func:`encode_placement` bytes (already made
+    by the caller).  ``text``: False omits ``spec.text``.
+    """
+    if isinstance(placement, bytes):
+        place: bytes | None = placement
+    else:
+        place = _placement_of(spec) if placement else None
+    return _pack_spec(_RECORD_HEAD, spec.avatar, spec, place, spec.text if text else None)
 
 
 def pack_tick(server_time: float, records: Iterable[bytes]) -> bytes:
@@ -205,7 +237,9 @@ def encode_tick(server_time: float, specs: Sequence[Spec]) -> bytes:
     """
     if len({spec.avatar for spec in specs}) != len(specs):
         raise ValueError("Expected each avatar at most once in `specs`")
-    return pack_tick(server_time, [_pack_spec(_RECORD_HEAD, s.avatar, s) for s in specs])
+    return pack_tick(server_time, [
+        _pack_spec(_RECORD_HEAD, s.avatar, s, _placement_of(s), s.text) for s in specs
+    ])
 
 
 def _encode_map(msg: _Control) -> bytes:
@@ -225,7 +259,12 @@ def encode(msg: ClientMessage | ServerMessage) -> bytes:
     its direction (e.g. a snapshot too large for one frame: send several).
     """
     if isinstance(msg, SpecUpdate):
-        return _bin(_pack_spec(_UPDATE_HEAD, KIND_SPEC_UPDATE, msg))
+        place = _placement_of(msg)
+        if msg.avatar is None:
+            return _bin(_pack_spec(_UPDATE_HEAD, KIND_SPEC_UPDATE, msg, place, msg.text))
+        # Rare: the avatar named explicitly, 2 more bytes after the body (flags bit 7).
+        body = _pack_spec(_UPDATE_HEAD, KIND_SPEC_UPDATE, msg, place, msg.text, FLAG_AVATAR)
+        return _bin(body + _AVATAR.pack(msg.avatar))
     if isinstance(msg, TickBatch):
         return encode_tick(msg.server_time, msg.specs)
     data = _encode_map(msg)
@@ -326,15 +365,30 @@ def _hot_payload(data: bytes) -> bytes:
     return data[1 + size :]
 
 
+def _last_part(flags: int) -> str:
+    """Name of the last part of a SpecUpdate with these flags (for error messages)."""
+    for bit, name in ((FLAG_AVATAR, "avatar"), (FLAG_TEXT, "text"),
+                      (FLAG_VELOCITY, "placement.vz"), (FLAG_PLACEMENT, "placement")):
+        if flags & bit:
+            return name
+    return "params" if flags & FLAG_PARAM_COUNT else "t0"
+
+
 def _decode_update(buf: bytes) -> SpecUpdate:
     if buf[0] != KIND_SPEC_UPDATE:
         raise DecodeError(f"unknown hot message kind 0x{buf[0]:02x} from a client", "kind")
     if len(buf) < _UPDATE_HEAD.size:
         raise DecodeError("truncated", "t0")
     _, flags, motion, t0 = _UPDATE_HEAD.unpack_from(buf)
-    fields, pos = _read_spec(buf, _UPDATE_HEAD.size, flags, "")
+    fields, pos = _read_spec(buf, _UPDATE_HEAD.size, flags & ~FLAG_AVATAR, "")
+    if flags & FLAG_AVATAR:
+        if pos + _AVATAR.size > len(buf):
+            raise DecodeError("truncated", "avatar")
+        (fields["avatar"],) = _AVATAR.unpack_from(buf, pos)
+        pos += _AVATAR.size
     if pos != len(buf):
-        raise DecodeError(f"{len(buf) - pos} trailing bytes", "text")
+        raise DecodeError(f"{len(buf) - pos} trailing bytes after {_last_part(flags)}; "
+                          f"flags 0x{flags:02x} announce nothing more")
     try:
         return SpecUpdate.model_validate({**fields, "motion": motion, "t0": t0 / 1000.0})
     except ValidationError as exc:
@@ -363,6 +417,18 @@ def _pairs(pairs: list[tuple[Any, Any]]) -> dict[Any, Any]:
     return out
 
 
+def _reason(exc: BaseException) -> str:
+    # Some msgpack errors carry no message; name what they mean instead.
+    text = str(exc)
+    if text:
+        return text
+    if isinstance(exc, msgpack.OutOfData):
+        return "truncated"
+    if isinstance(exc, msgpack.FormatError):
+        return "invalid format byte"
+    return type(exc).__name__
+
+
 def _refuse_ext(code: int, data: bytes) -> Any:
     raise DecodeError(f"msgpack ext type {code} is not allowed")
 
@@ -385,13 +451,16 @@ def _unpack_map(data: bytes, max_bin: int) -> dict[Any, Any]:
         )
     except ProtocolError:
         raise
+    except msgpack.StackError:
+        # Raised without a message; containers nest deeper than the unpacker's stack.
+        raise DecodeError("not valid msgpack: containers nested too deeply") from None
     except ValueError as exc:
         if "exceeds max_" in str(exc):
             raise SizeLimitExceeded(f"msgpack: {exc}") from None
-        raise DecodeError(f"not valid msgpack: {exc}") from None
+        raise DecodeError(f"not valid msgpack: {_reason(exc)}") from None
     except (msgpack.UnpackException, TypeError, OverflowError, RecursionError) as exc:
         # msgpack raises assorted types on garbage; none of them may escape.
-        raise DecodeError(f"not valid msgpack: {type(exc).__name__}: {exc}") from None
+        raise DecodeError(f"not valid msgpack: {type(exc).__name__}: {_reason(exc)}") from None
     if not isinstance(value, dict):
         raise DecodeError(f"expected a map, got {type(value).__name__}")
     return value

@@ -18,7 +18,9 @@ recording.  A log file is a sequence of frames (byte layout in ``docs/LOGS.md``)
   the specs logged since the previous tick record are what clients saw, collapsed to the
   latest per avatar;
 * ``0x06`` :class:`SnapshotRecord` -- every avatar's full spec, written after the header
-  of every rotated file so that each file can be replayed on its own.
+  of every rotated file so that each file can be replayed on its own;
+* ``0x07`` :class:`EndRecord` -- the server stopped cleanly at server ``time`` (last record
+  of a log; a log without one was cut short, e.g. by SIGKILL).
 
 :func:`scan` reads a whole file's bytes and never raises for damage: a frame whose length
 is impossible, whose CRC does not match or whose type is unknown is skipped by scanning
@@ -43,6 +45,7 @@ __all__ = [
     "FRAME_HEAD",
     "MAGIC",
     "MAX_PAYLOAD",
+    "TYPE_END",
     "TYPE_HEADER",
     "TYPE_JOIN",
     "TYPE_LEAVE",
@@ -51,6 +54,7 @@ __all__ = [
     "TYPE_SPEC",
     "TYPE_TICK",
     "Damage",
+    "EndRecord",
     "Header",
     "JoinRecord",
     "LeaveRecord",
@@ -80,10 +84,11 @@ TYPE_JOIN = 0x03
 TYPE_LEAVE = 0x04
 TYPE_TICK = 0x05
 TYPE_SNAPSHOT = 0x06
+TYPE_END = 0x07
 #: Record type -> short name (for counts and documentation).
 TYPE_NAMES: dict[int, str] = {
     TYPE_HEADER: "header", TYPE_SPEC: "spec", TYPE_JOIN: "join",
-    TYPE_LEAVE: "leave", TYPE_TICK: "tick", TYPE_SNAPSHOT: "snapshot",
+    TYPE_LEAVE: "leave", TYPE_TICK: "tick", TYPE_SNAPSHOT: "snapshot", TYPE_END: "end",
 }
 
 _HEAD = struct.Struct("<II")
@@ -156,7 +161,15 @@ class SnapshotRecord:
     specs: tuple[Spec, ...]
 
 
-Record = Header | SpecRecord | JoinRecord | LeaveRecord | TickRecord | SnapshotRecord
+@dataclass(frozen=True, slots=True)
+class EndRecord:
+    """The server stopped cleanly at server ``time`` seconds (the log's last record)."""
+
+    time: float
+
+
+Record = (Header | SpecRecord | JoinRecord | LeaveRecord | TickRecord | SnapshotRecord
+          | EndRecord)
 
 
 @dataclass(frozen=True, slots=True)
@@ -202,6 +215,8 @@ def encode(record: Record) -> bytes:
                       + encode_record(record.spec))
     if isinstance(record, TickRecord):
         return _frame(TYPE_TICK, _TICK.pack(_finite("time", record.time), record.published))
+    if isinstance(record, EndRecord):
+        return _frame(TYPE_END, _TIME.pack(_finite("time", record.time)))
     if isinstance(record, JoinRecord):
         return _frame(TYPE_JOIN, _JOIN.pack(_finite("time", record.time), record.avatar))
     if isinstance(record, LeaveRecord):
@@ -269,6 +284,9 @@ def _decode(kind: int, payload: bytes) -> Record:
             _exact(payload, _LEAVE.size)
             time, avatar, visible = _LEAVE.unpack(payload)
             return LeaveRecord(time, avatar, bool(visible))
+        if kind == TYPE_END:
+            _exact(payload, _TIME.size)
+            return EndRecord(*_TIME.unpack(payload))
         if kind == TYPE_SNAPSHOT:
             (time,) = _TIME.unpack_from(payload)
             rest = payload[_TIME.size:]

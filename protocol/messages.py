@@ -262,9 +262,15 @@ class _SpecFields(_Model):
 
 
 class SpecUpdate(_SpecFields):
-    """Client -> server hot message: the new motion specification of the sender's avatar."""
+    """Client -> server hot message: the new motion specification of the sender's avatar.
+
+    ``avatar``: optional id of the avatar this update is meant for (u16).  ``None``
+    (the usual case, 2 bytes cheaper) means the sender's own avatar; a server
+    refuses any other id with ``Error(code="not_your_avatar", field="avatar")``.
+    """
 
     type: Literal["spec_update"] = "spec_update"
+    avatar: Annotated[int, Field(ge=0, le=MAX_AVATAR)] | None = None
 
 
 class Spec(_SpecFields):

@@ -5,12 +5,15 @@ ServerSession and turns session events into world calls:
 
 * Hello -> join the world, Welcome (+ database chunks unless the client has it
   cached); Ready -> snapshot, then the connection joins the tick fan-out;
-* SpecUpdate -> ``world.apply``; a refusal becomes an Error naming the field and
-  the connection stays; Ping -> Pong (the session does it); garbage -> Error;
+* SpecUpdate -> ``world.apply``; a refusal (including ``not_your_avatar`` for an
+  update naming another avatar) becomes an Error naming the field and the
+  connection stays; Ping -> Pong (the session does it); garbage -> Error;
 * too many messages -> Error("rate_limit") and close 1008; too many clients ->
   Error("server_full") and close 1013; no Hello (or no Ready after the database)
   within ``handshake_timeout`` -> close 1008; oversized frames -> websockets
-  closes 1009.  On disconnect the avatar leaves and a Leave is broadcast.
+  closes 1009; more than ``max_send_buffer`` queued -> close 1008 (the hub checks
+  once per second).  On disconnect the avatar leaves and a Leave is broadcast.
+  ``docs/PROTOCOL.md`` ("Server behaviour") documents all of this for clients.
 
 Server time is seconds since the world started (``time.monotonic``).
 """

@@ -4,11 +4,16 @@ Two small interfaces, with in-process implementations as the default:
 
 * :class:`WorldBackend`: the world state (who is in it, every avatar's current
   spec, what changed since the last tick).  :class:`server.world.World` is the
-  in-process one.  A later Redis backend keeps the same calls.
+  in-process one.  A later Redis backend keeps the same calls.  The tick leaves a
+  backend as **encoded record bytes** (``protocol.encode_record``, made once per
+  accepted update), so the hub builds a tick with one ``protocol.pack_tick`` and no
+  per-avatar Python work; a Redis backend would store those bytes per avatar.
 * :class:`Fanout`: deliver one already-encoded frame to every live connection.
   :class:`LocalFanout` writes to this process's connections with
   ``websockets.broadcast``; a Redis pub/sub fanout would publish the frame and let
-  every process's subscriber hand it to its own LocalFanout.
+  every process's subscriber hand it to its own LocalFanout.  Dropping clients too
+  slow to follow is a separate, periodic call (:meth:`Fanout.drop_slow`), not
+  per-frame work.
 
 Interest management (sending a client only the avatars near it) would sit in the
 Fanout too; nothing outside these two interfaces knows how many processes exist.
@@ -48,8 +53,12 @@ class WorldBackend(Protocol):
         """Validate and store ``update`` for ``avatar``; raises SpecRejected."""
         ...
 
-    def collect_tick(self) -> list[Spec]:
-        """Specs changed since the last call (latest per avatar), then cleared."""
+    def collect_tick(self) -> list[bytes]:
+        """Tick records changed since the last call (latest per avatar), then cleared.
+
+        Each item is one ``protocol.encode_record`` record (placement/text omitted
+        where unchanged since the previous tick); join them with ``protocol.pack_tick``.
+        """
         ...
 
     def snapshot(self) -> list[Spec]:
@@ -77,13 +86,19 @@ class Fanout(Protocol):
         """Send ``frame`` (encoded once) to every live connection; returns how many."""
         ...
 
+    def drop_slow(self) -> int:
+        """Close connections too far behind (call about once a second); returns how many."""
+        ...
+
 
 class LocalFanout:
     """Fan-out to this process's connections with ``websockets.broadcast``.
 
     ``max_send_buffer``: bytes queued for one connection beyond which it is closed
-    (1008, "too slow") instead of buffering ticks without bound; a client that
-    skipped ticks would hold a wrong world, so it is dropped rather than skipped.
+    (1008, "too slow") by :meth:`drop_slow` instead of buffering ticks without bound;
+    a client that skipped ticks would hold a wrong world, so it is dropped rather
+    than skipped.  Checked periodically, not per frame: scanning every write buffer
+    costs as much as the broadcast itself, and a second of ticks is far below 8 MiB.
     """
 
     def __init__(self, max_send_buffer: int = 8 << 20) -> None:
@@ -106,12 +121,16 @@ class LocalFanout:
         self._live.discard(connection)
 
     def publish(self, frame: bytes) -> int:
-        slow = [c for c in self._live if _buffered(c) > self.max_send_buffer]
-        for connection in slow:
-            self._drop(connection)
         # One frame object for everyone; broadcast skips connections not OPEN.
         websockets.broadcast(self._live, frame)
         return len(self._live)
+
+    def drop_slow(self) -> int:
+        limit = self.max_send_buffer
+        slow = [c for c in self._live if _buffered(c) > limit]
+        for connection in slow:
+            self._drop(connection)
+        return len(slow)
 
     def _drop(self, connection: ServerConnection) -> None:
         self._live.discard(connection)

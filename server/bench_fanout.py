@@ -4,7 +4,9 @@
 real WebSocket connections on 127.0.0.1 to a ``LocalFanout`` in this process, publishes
 frames of ``size`` bytes, and prints the CPU microseconds per connection per frame
 spent in ``publish`` (the tick loop's share of the fan-out; the kernel's socket copy is
-inside it). A reader task per connection drains the sockets so buffers never fill.
+inside it), and, for comparison, in ``drop_slow`` (the write-buffer scan, which the hub
+runs once per second rather than with every frame). A reader task per connection
+drains the sockets so buffers never fill.
 """
 
 from __future__ import annotations
@@ -47,11 +49,14 @@ async def run(clients: int, frames: int, size: int) -> dict[str, float]:
         readers = [asyncio.create_task(drain(p)) for p in peers]
         await asyncio.wait_for(joined.wait(), 30.0)
         frame = bytes(size)
-        spent = 0.0
+        spent = scan = 0.0
         for _ in range(frames):
             start = time.process_time()
             fanout.publish(frame)
-            spent += time.process_time() - start
+            middle = time.process_time()
+            fanout.drop_slow()
+            scan += time.process_time() - middle
+            spent += middle - start
             await asyncio.sleep(0)  # let the readers run between ticks
         deadline = time.monotonic() + 30.0
         while received[0] < clients * frames and time.monotonic() < deadline:
@@ -62,6 +67,7 @@ async def run(clients: int, frames: int, size: int) -> dict[str, float]:
             r.cancel()
     return {"clients": clients, "frames": frames, "size": size,
             "publish_us_per_connection": spent / (clients * frames) * 1e6,
+            "scan_us_per_connection": scan / (clients * frames) * 1e6,
             "delivered": received[0] / (clients * frames)}
 
 
@@ -78,7 +84,8 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print(f"fan-out of {args.size} B to {args.clients} connections: "
               f"{result['publish_us_per_connection']:.2f} us CPU per connection per frame "
-              f"(delivered {result['delivered']:.0%})")
+              f"(delivered {result['delivered']:.0%}); write-buffer scan "
+              f"{result['scan_us_per_connection']:.3f} us per connection (once per second)")
     return 0
 
 

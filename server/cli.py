@@ -18,7 +18,7 @@ from pathlib import Path
 from .app import WorldServer
 from .config import ServerConfig
 from .errors import ConfigError
-from .log import LogRecorder, attach
+from .log import DEFAULT_ROTATE_BYTES, MIN_ROTATE_BYTES, LogRecorder, attach
 
 __all__ = ["build_parser", "load_database", "main", "run"]
 
@@ -45,7 +45,23 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--log", type=Path, default=None, metavar="DIR",
                         help="record every spec, join and leave into DIR/world-NNNNNN.mlog "
                         "(see docs/LOGS.md; replay with avatar-replay)")
+    parser.add_argument("--log-rotate-mb", type=_mebibytes, default=DEFAULT_ROTATE_BYTES,
+                        metavar="N", dest="log_rotate_bytes",
+                        help=f"--log: start a new file before one would exceed N MiB "
+                        f"(default {DEFAULT_ROTATE_BYTES >> 20})")
     return parser
+
+
+def _mebibytes(text: str) -> int:
+    """``--log-rotate-mb``: MiB (a float) -> bytes, at least MIN_ROTATE_BYTES."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of MiB, got {text!r}") from None
+    if not (value * (1 << 20) >= MIN_ROTATE_BYTES and value < (1 << 32)):
+        raise argparse.ArgumentTypeError(
+            f"expected {MIN_ROTATE_BYTES / (1 << 20):g} <= N < 4294967296 MiB, got {text}")
+    return int(value * (1 << 20))
 
 
 def load_database(path: Path | None) -> bytes:
@@ -62,12 +78,14 @@ def load_database(path: Path | None) -> bytes:
     return data
 
 
-async def run(config: ServerConfig, database: bytes, log_dir: Path | None = None) -> None:
-    """Serve until SIGINT or SIGTERM, then close cleanly; ``log_dir``: record a log there."""
+async def run(config: ServerConfig, database: bytes, log_dir: Path | None = None,
+              log_rotate_bytes: int = DEFAULT_ROTATE_BYTES) -> None:
+    """Serve until SIGINT or SIGTERM, then close cleanly; ``log_dir``: record a log there,
+    rotating files at ``log_rotate_bytes``."""
     server = WorldServer(config, database)
     recorder = None
     if log_dir is not None:
-        recorder = LogRecorder(log_dir)
+        recorder = LogRecorder(log_dir, rotate_bytes=log_rotate_bytes)
         attach(server, recorder)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
@@ -97,7 +115,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                               status_interval=args.status_interval,
                               max_clients=args.max_clients, db=args.db)
         database = load_database(args.db)
-        asyncio.run(run(config, database, args.log))
+        asyncio.run(run(config, database, args.log, args.log_rotate_bytes))
     except (ConfigError, OSError) as exc:
         print(f"avatar-server: error: {exc}", file=sys.stderr)
         return 2

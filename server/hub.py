@@ -1,14 +1,16 @@
 """The hub: live connections, the tick loop, and every frame sent to more than one client.
 
-Each tick the hub collects the changed specs from the :class:`WorldBackend`,
-encodes them **once** with ``protocol.encode_tick`` and hands the same bytes to
-the :class:`Fanout`.  Ticks run on absolute times, tick k at ``start + k /
+Each tick the hub collects the changed avatars' tick records from the
+:class:`WorldBackend` (bytes, encoded once when each update was applied), joins
+them into **one** frame with ``protocol.pack_tick`` and hands the same bytes to the
+:class:`Fanout`: no per-avatar and no per-recipient Python work per tick.  Ticks run on absolute times, tick k at ``start + k /
 tick_hz`` (never ``t += dt``, so the rate does not drift); when the loop wakes up
 late by whole ticks it skips them and counts them rather than bursting.
 
 A tick with no changes is not sent, except as a heartbeat when the previous tick
 is older than ``config.heartbeat_s``: clients can then tell a quiet world from a
 dead link and keep their server-clock estimate fresh from ``server_time``.
+Every :data:`SLOW_CHECK_S` the fan-out drops the connections too slow to follow.
 """
 
 from __future__ import annotations
@@ -21,16 +23,18 @@ from collections.abc import Callable, Iterable
 import websockets
 from websockets.asyncio.server import ServerConnection
 
-from protocol import Leave, encode, encode_tick, ws_frame_overhead
+from protocol import Leave, encode, pack_tick, ws_frame_overhead
 
 from .backend import Fanout, WorldBackend
 from .config import ServerConfig
 from .stats import Stats
 
-__all__ = ["TICK_SPECS", "Hub"]
+__all__ = ["SLOW_CHECK_S", "TICK_SPECS", "Hub"]
 
 #: Most records in one tick frame: 8192 records of at most 101 bytes fit MAX_FRAME.
 TICK_SPECS = 8192
+#: Seconds between checks for connections too slow to follow (``Fanout.drop_slow``).
+SLOW_CHECK_S = 1.0
 
 
 class Hub:
@@ -48,6 +52,7 @@ class Hub:
         self.clock = clock
         self.stats = stats
         self._last_sent = -math.inf
+        self._last_slow_check = -math.inf
 
     # -------------------------------------------------------------- fan-out
 
@@ -82,12 +87,15 @@ class Hub:
         """
         began = time.perf_counter()
         now = self.clock()
-        specs = self.world.collect_tick()
+        if now - self._last_slow_check >= SLOW_CHECK_S:
+            self._last_slow_check = now
+            self.fanout.drop_slow()
+        records = self.world.collect_tick()
         sent = 0
-        if specs or now - self._last_sent >= self.config.heartbeat_s > 0:
+        if records or now - self._last_sent >= self.config.heartbeat_s > 0:
             # A huge world's tick is split so each frame stays within MAX_FRAME.
-            for lo in range(0, max(len(specs), 1), TICK_SPECS):
-                self._publish(encode_tick(now, specs[lo:lo + TICK_SPECS]))
+            for lo in range(0, max(len(records), 1), TICK_SPECS):
+                self._publish(pack_tick(now, records[lo:lo + TICK_SPECS]))
                 sent += 1
             self._last_sent = now
         self.stats.tick(time.perf_counter() - began, skipped)

@@ -8,6 +8,11 @@ operating system keeps what was written even if the process is killed with SIGKI
 a crash loses at most the records of the tick in progress.  A power cut may lose more;
 the reader skips a torn tail either way.
 
+:meth:`LogRecorder.close` (a clean shutdown) ends the log with an End record holding the
+server time it stopped; a log without one was cut short.  A quiet world still marks time:
+:class:`RecordingWorld` writes an empty tick record at least every
+:data:`HEARTBEAT_S` seconds, so even a SIGKILLed log's duration is right to within that.
+
 Files rotate by size: before a record would take the current file past
 ``rotate_bytes``, a new numbered file is started with its own header and a snapshot of
 every avatar's full spec, so each file can also be replayed alone.
@@ -28,6 +33,7 @@ from typing import TYPE_CHECKING, Self
 
 from protocol import Spec, SpecUpdate
 from protocol.logfile import (
+    EndRecord,
     Header,
     JoinRecord,
     LeaveRecord,
@@ -43,10 +49,15 @@ from .backend import WorldBackend
 if TYPE_CHECKING:
     from .app import WorldServer
 
-__all__ = ["DEFAULT_ROTATE_BYTES", "LogRecorder", "RecordingWorld", "attach", "log_files"]
+__all__ = ["DEFAULT_ROTATE_BYTES", "HEARTBEAT_S", "MIN_ROTATE_BYTES", "LogRecorder",
+           "RecordingWorld", "attach", "log_files"]
 
 #: Size after which a log file is rotated, bytes.
 DEFAULT_ROTATE_BYTES = 64 << 20
+#: Smallest rotation size accepted, bytes.
+MIN_ROTATE_BYTES = 4096
+#: Longest stretch of server time, seconds, without a tick record (quiet worlds).
+HEARTBEAT_S = 1.0
 _NAME = re.compile(r"world-(\d{6,})\.mlog")
 
 
@@ -72,8 +83,8 @@ class LogRecorder:
 
     def __init__(self, directory: str | os.PathLike[str],
                  rotate_bytes: int = DEFAULT_ROTATE_BYTES) -> None:
-        if rotate_bytes < 4096:
-            raise ValueError(f"Expected `rotate_bytes` >= 4096, got {rotate_bytes}")
+        if rotate_bytes < MIN_ROTATE_BYTES:
+            raise ValueError(f"Expected `rotate_bytes` >= {MIN_ROTATE_BYTES}, got {rotate_bytes}")
         self.directory = Path(directory)
         self.rotate_bytes = int(rotate_bytes)
         self.snapshot: Callable[[], list[Spec]] = list
@@ -87,6 +98,7 @@ class LogRecorder:
         self._base = 0  # bytes of the current file's header and snapshot
         self._header: Header | None = None
         self._clock: Callable[[], float] = time.monotonic
+        self._closed = False
 
     @property
     def path(self) -> Path | None:
@@ -97,7 +109,7 @@ class LogRecorder:
              clock: Callable[[], float]) -> None:
         """Start the first file.  ``clock``: server time, seconds (the world's clock);
         ``db_hash``: SHA-256 (32 bytes) of the served database."""
-        if self._header is not None:
+        if self._header is not None or self._closed:
             raise RuntimeError("LogRecorder.open() called twice")
         self.directory.mkdir(parents=True, exist_ok=True)
         existing = log_files(self.directory)
@@ -132,6 +144,8 @@ class LogRecorder:
     def _append(self, record: Record) -> None:
         if self._header is None:
             raise RuntimeError("LogRecorder.open() first")
+        if self._closed:
+            raise RuntimeError("LogRecorder is closed")
         data = encode(record)
         if self._size + self._buffered + len(data) > self.rotate_bytes and (
                 self._size + self._buffered > self._base):
@@ -156,8 +170,14 @@ class LogRecorder:
         self._size += len(data)
         self.bytes_written += len(data)
 
-    def close(self) -> None:
-        """Flush and close the current file (the recorder cannot be reopened)."""
+    def close(self, at: float | None = None) -> None:
+        """End the log with an End record at server time ``at`` (default now), flush and
+        close the file.  Idempotent; the recorder cannot be reopened."""
+        if self._closed:
+            return
+        if self._header is not None:
+            self._append(EndRecord(self._now(at)))
+        self._closed = True
         self.flush()
         if self._fd >= 0:
             os.close(self._fd)
@@ -195,7 +215,8 @@ class RecordingWorld:
 
     ``inner``: the real backend; ``recorder``: an opened :class:`LogRecorder`; ``clock``:
     server time, seconds.  ``collect_tick`` (called once per tick by the hub) records
-    the tick boundary and flushes the recorder.
+    the tick boundary (an empty one at least every :data:`HEARTBEAT_S` s, so a quiet
+    world's log still marks time) and flushes the recorder.
     """
 
     def __init__(self, inner: WorldBackend, recorder: LogRecorder,
@@ -203,6 +224,7 @@ class RecordingWorld:
         self.inner = inner
         self.recorder = recorder
         self.clock = clock
+        self._last_tick = clock()
         recorder.snapshot = inner.snapshot
 
     def __len__(self) -> int:
@@ -226,12 +248,14 @@ class RecordingWorld:
         self.recorder.spec(spec, self.clock())
         return spec
 
-    def collect_tick(self) -> list[Spec]:
-        specs = self.inner.collect_tick()
-        if specs:
-            self.recorder.tick(len(specs), self.clock())
+    def collect_tick(self) -> list[bytes]:
+        records = self.inner.collect_tick()  # one encoded tick record per avatar
+        now = self.clock()
+        if records or now - self._last_tick >= HEARTBEAT_S:
+            self.recorder.tick(len(records), now)
+            self._last_tick = now
         self.recorder.flush()
-        return specs
+        return records
 
     def snapshot(self) -> list[Spec]:
         return self.inner.snapshot()

@@ -11,9 +11,17 @@ Decisions a client can rely on:
   ticks nor snapshots (there is no motion to show), and its Leave is not sent.
 * An avatar's first spec carries its full placement (the origin, heading 0, if the
   client never sent one) and text (``""``), so a client always knows both.
-* Later tick records carry ``placement``/``text`` only when they differ from what
-  the previous tick published (``None`` = unchanged); several updates within one
-  tick collapse into the latest, with any placement change kept.
+* An update without text keeps the avatar's text only if the motion is unchanged;
+  a new motion starts with text ``""`` (a walk does not inherit "hi" from the
+  chalkboard).  An update without placement always keeps the placement.
+* Later tick records carry ``placement``/``text`` only when their wire bytes differ
+  from what the previous tick published (``None`` = unchanged); several updates
+  within one tick collapse into the latest, with any placement change kept.
+* An update that names an avatar (``SpecUpdate.avatar``) must name the sender's
+  own; any other id is refused with ``not_your_avatar``.
+* The tick records are encoded once, when the update is applied
+  (``protocol.encode_record``), so :meth:`World.collect_tick` only hands over the
+  cached bytes: a tick does no per-avatar Python work beyond joining them.
 * Params are normalised: clamped (edge ``"clamp"``), wrapped into ``[lo, hi)``
   (periodic), allowed up to one grid spacing beyond the range (``"extrapolate"``)
   and refused beyond the range (``"error"``, or beyond extrapolation).  Values
@@ -35,7 +43,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from protocol import MAX_PARAMS, MAX_TEXT_BYTES, Placement, Spec, SpecUpdate, unwrap_time
+from protocol import (
+    MAX_PARAMS,
+    MAX_TEXT_BYTES,
+    Placement,
+    Spec,
+    SpecUpdate,
+    encode_placement,
+    encode_record,
+    unwrap_time,
+)
 from protocol.limits import MAX_AVATAR, MAX_POSITION_M, MIN_POSITION_M
 
 from .errors import ConfigError, SpecRejected, UnknownAvatar, WorldFull
@@ -207,8 +224,12 @@ class World:
         self._clock = clock
         self._members: set[int] = set()
         self._specs: dict[int, Spec] = {}  # current full spec (placement, text set)
-        self._published: dict[int, Spec] = {}  # as of the last collect_tick
-        self._dirty: dict[int, None] = {}  # insertion-ordered set of changed avatars
+        # (placement bytes, text) per avatar as the last collect_tick published them.
+        self._shown: dict[int, tuple[bytes, str]] = {}
+        # Changed since the last tick, insertion-ordered: the record to send, and
+        # what it will have published.  Two dicts so collect_tick is C-level work.
+        self._records: dict[int, bytes] = {}
+        self._pending: dict[int, tuple[bytes, str]] = {}
         self._next_id = 0
 
     def __len__(self) -> int:
@@ -236,8 +257,9 @@ class World:
         if avatar not in self._members:
             raise UnknownAvatar(avatar)
         self._members.discard(avatar)
-        self._dirty.pop(avatar, None)
-        self._published.pop(avatar, None)
+        self._records.pop(avatar, None)
+        self._pending.pop(avatar, None)
+        self._shown.pop(avatar, None)
         return self._specs.pop(avatar, None) is not None
 
     # ----------------------------------------------------------------- specs
@@ -247,10 +269,15 @@ class World:
 
         The returned Spec has normalised params, the unwrapped ``t0`` (server
         seconds) and the placement and text now in force.  Raises SpecRejected
-        (world unchanged) or UnknownAvatar.
+        (world unchanged) or UnknownAvatar.  Also encodes the avatar's next tick
+        record (placement/text omitted where the last tick showed the same bytes).
         """
         if avatar not in self._members:
             raise UnknownAvatar(avatar)
+        if update.avatar is not None and update.avatar != avatar:
+            raise SpecRejected("not_your_avatar", "avatar",
+                               f"avatar {update.avatar} is not yours; "
+                               f"this connection drives avatar {avatar}")
         if not 0 <= update.motion < len(self.rules):
             raise SpecRejected(
                 "unknown_motion", "motion",
@@ -260,26 +287,39 @@ class World:
         rule = self.rules[update.motion]
         params = rule.params(update.params)
         t0 = self._t0(update.t0)
-        placement = update.placement
-        if placement is not None:
+        if update.placement is not None:
             for name in ("x", "z"):
-                value = getattr(placement, name)
+                value = getattr(update.placement, name)
                 if not MIN_POSITION_M <= value <= MAX_POSITION_M:
                     raise SpecRejected("bad_field", f"placement.{name}",
                                        f"{value:g} m is outside the int24 mm range "
                                        f"[{MIN_POSITION_M}, {MAX_POSITION_M}] m")
-        text = update.text
-        if text is not None:
-            self._check_text(rule, text)
+        if update.text is not None:
+            self._check_text(rule, update.text)
+        # Stored specs always carry placement and text; the None checks are for mypy.
         previous = self._specs.get(avatar)
-        if placement is None:
-            placement = ORIGIN if previous is None else previous.placement
-        if text is None:
-            text = "" if previous is None else previous.text
+        placement: Placement = ORIGIN
+        if update.placement is not None:
+            placement = update.placement
+        elif previous is not None and previous.placement is not None:
+            placement = previous.placement
+        text: str = ""
+        if update.text is not None:
+            text = update.text
+        elif previous is not None and previous.motion == update.motion and previous.text:
+            text = previous.text  # text belongs to a motion: kept while it stays, not across
         spec = Spec(avatar=avatar, motion=update.motion, params=params, t0=t0,
                     placement=placement, text=text)
+        place = encode_placement(placement)
+        shown = self._shown.get(avatar)
+        if shown is None:
+            record = encode_record(spec, placement=place)
+        else:
+            record = encode_record(spec, placement=False if shown[0] == place else place,
+                                   text=shown[1] != text)
         self._specs[avatar] = spec
-        self._dirty[avatar] = None
+        self._records[avatar] = record
+        self._pending[avatar] = (place, text)
         return spec
 
     def _t0(self, wire_t0: float) -> float:
@@ -304,28 +344,19 @@ class World:
 
     # ----------------------------------------------------------------- output
 
-    def collect_tick(self) -> list[Spec]:
-        """Specs changed since the last call, latest per avatar, then forget them.
+    def collect_tick(self) -> list[bytes]:
+        """Tick records of the avatars changed since the last call, then forget them.
 
-        ``placement``/``text`` are ``None`` where equal to what the last tick
-        published for that avatar; an avatar's first record carries both.
+        One ``protocol.encode_record`` record per changed avatar (its latest spec),
+        in order of first change, ready for ``protocol.pack_tick``.  Placement and
+        text are omitted where the last tick published the same bytes; an avatar's
+        first record carries both.
         """
-        out: list[Spec] = []
-        for avatar in self._dirty:
-            spec = self._specs[avatar]
-            shown = self._published.get(avatar)
-            if shown is not None:
-                same_place = shown.placement == spec.placement
-                same_text = shown.text == spec.text
-                if same_place or same_text:
-                    spec = spec.model_copy(update={
-                        "placement": None if same_place else spec.placement,
-                        "text": None if same_text else spec.text,
-                    })
-            out.append(spec)
-            self._published[avatar] = self._specs[avatar]
-        self._dirty = {}
-        return out
+        records = list(self._records.values())
+        self._shown.update(self._pending)
+        self._records = {}
+        self._pending = {}
+        return records
 
     def snapshot(self) -> list[Spec]:
         """Every visible avatar's full spec (placement and text always set)."""

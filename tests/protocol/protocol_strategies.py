@@ -37,6 +37,7 @@ update_st = st.builds(
     t0=t0_st,
     placement=st.none() | placement_st,
     text=st.none() | text_st,
+    avatar=st.none() | st.integers(0, 0xFFFF),
 )
 spec_st = st.builds(
     Spec,

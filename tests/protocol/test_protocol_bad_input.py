@@ -167,8 +167,8 @@ def test_text_not_utf8() -> None:
         (update_body(0x30, tail=b"\x00" * 10), "placement.vx"),
         (update_body(0x40, tail=b"\x05ab"), "text"),
         (update_body(0x20), "flags"),
-        (update_body(0x80), "flags"),
-        (update_body(0, tail=b"extra"), "text"),
+        (update_body(0x80, tail=b"\x07"), "avatar"),
+        (update_body(0, tail=b"extra"), ""),
         (struct.pack("<BB", 1, 0), "t0"),
         (struct.pack("<B", 7) + b"\x00" * 8, "kind"),
     ],
@@ -178,7 +178,7 @@ def test_text_not_utf8() -> None:
         "velocity",
         "text",
         "velocity-flag",
-        "reserved",
+        "avatar",
         "trailing",
         "head",
         "kind",
@@ -188,6 +188,33 @@ def test_malformed_hot_messages_name_the_field(body: bytes, field: str) -> None:
     with pytest.raises(DecodeError) as info:
         decode_client(hot(body))
     assert info.value.field == field
+
+
+@pytest.mark.parametrize(
+    ("flags", "tail", "after"),
+    [
+        (0x00, b"", "t0"),
+        (0x02, b"\x00\x3c\x00\x3c", "params"),
+        (0x10, bytes(8), "placement"),
+        (0x30, bytes(12), "placement.vz"),
+        (0x41, b"\x00\x3c\x02hi", "text"),
+        (0x80, b"\x07\x00", "avatar"),
+    ],
+)
+def test_trailing_bytes_name_the_part_they_follow(flags: int, tail: bytes, after: str) -> None:
+    with pytest.raises(DecodeError) as info:
+        decode_client(hot(update_body(flags, tail=tail + b"xyz")))
+    assert f"3 trailing bytes after {after};" in str(info.value)
+    assert info.value.field == ""  # not blamed on a field that parsed fine
+
+
+def test_deeply_nested_msgpack_gives_a_reason() -> None:
+    nested = b"\x81\xa1t" + b"\x91" * 2000 + b"\xc0"
+    with pytest.raises(DecodeError, match="not valid msgpack: containers nested too deeply"):
+        decode_client(nested)
+    # Messages without text of their own still say what went wrong.
+    with pytest.raises(DecodeError, match="not valid msgpack: .+"):
+        decode_client(b"\x82\xa1t\xc1")
 
 
 def test_bin_length_must_match_the_frame() -> None:

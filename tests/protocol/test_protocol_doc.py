@@ -66,3 +66,12 @@ def test_protocol_imports_nothing_of_ours_nor_io() -> None:
                 continue
             for name in names:
                 assert name.split(".")[0] not in forbidden, f"{path.name} imports {name}"
+
+
+def test_an_empty_example_block_is_filled_without_eating_the_next() -> None:
+    text = ("a\n<!-- example: ready -->\n<!-- /example -->\nkept\n"
+            "<!-- example: leave -->\nold\n<!-- /example -->\n")
+    new = update_doc(text)
+    assert new == (f"a\n<!-- example: ready -->\n{render('ready')}\n<!-- /example -->\nkept\n"
+                   f"<!-- example: leave -->\n{render('leave')}\n<!-- /example -->\n")
+    assert update_doc(new) == new

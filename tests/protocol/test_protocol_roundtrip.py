@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from protocol_strategies import assert_spec_close, spec_st, update_st
+from pydantic import ValidationError
 
 from protocol import (
     DbChunk,
@@ -29,6 +30,7 @@ from protocol import (
     decode_client,
     decode_server,
     encode,
+    encode_placement,
     encode_record,
     encode_tick,
     pack_tick,
@@ -93,6 +95,7 @@ def test_spec_update_round_trip_within_quantisation(update: SpecUpdate) -> None:
     got = decode_client(data)
     assert isinstance(got, SpecUpdate)
     assert_spec_close(got, update)
+    assert got.avatar == update.avatar
     assert encode(got) == data  # quantisation is idempotent: a relay changes nothing
 
 
@@ -188,7 +191,35 @@ def test_spec_from_update_carries_every_field() -> None:
     update = SpecUpdate(motion=4, params=[1.0], t0=2, placement=Placement(x=1, z=1, heading=1))
     spec = Spec.from_update(9, update)
     assert spec.avatar == 9
-    assert spec.model_dump(exclude={"avatar"}) == update.model_dump(exclude={"type"})
+    assert spec.model_dump(exclude={"avatar"}) == update.model_dump(exclude={"type", "avatar"})
+    # An update naming an avatar still becomes the spec of the avatar it is applied to.
+    assert Spec.from_update(9, update.model_copy(update={"avatar": 4})).avatar == 9
+
+
+def test_spec_update_names_an_avatar_only_when_set() -> None:
+    plain = SpecUpdate(motion=3, params=(1.25, 0.5, -2.0), t0=12.5)
+    named = plain.model_copy(update={"avatar": 0x1234})
+    data, more = encode(plain), encode(named)
+    assert more[:2] == bytes((0xC4, data[1] + 2)) and more[3] == data[3] | 0x80
+    assert more[4:-2] == data[4:] and more[-2:] == b"\x34\x12"  # u16 LE after the body
+    assert decode_client(more) == named and decode_client(data) == plain
+    for avatar in (0, 0xFFFF):  # both ends of the u16 range
+        got = decode_client(encode(plain.model_copy(update={"avatar": avatar})))
+        assert isinstance(got, SpecUpdate) and got.avatar == avatar
+    with pytest.raises(ValidationError):
+        SpecUpdate(motion=0, t0=0, avatar=0x10000)
+
+
+def test_encode_record_can_omit_placement_and_text() -> None:
+    place = Placement(x=1.5, z=-2.25, heading=1.0, vx=0.5)
+    spec = Spec(avatar=7, motion=1, params=(0.5,), t0=3.0, placement=place, text="hi")
+    bare = spec.model_copy(update={"placement": None, "text": None})
+    assert encode_record(spec) == encode_tick(0.0, [spec])[7:]
+    assert encode_record(spec, placement=False, text=False) == encode_record(bare)
+    assert encode_record(spec, placement=encode_placement(place), text=False) == encode_record(
+        spec.model_copy(update={"text": None}))
+    assert len(encode_placement(place)) == 12
+    assert len(encode_placement(place.model_copy(update={"vx": 0.001}))) == 8  # 0 cm/s
 
 
 def test_pong_clock_formulas() -> None:

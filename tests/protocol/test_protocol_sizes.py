@@ -57,3 +57,19 @@ def test_measured_tick_sizes() -> None:
 
     assert one(1) == 23
     assert one(100) == 1412
+
+
+def test_record_with_placement_and_velocity_is_26_bytes() -> None:
+    place = Placement(x=1.5, z=-2.25, heading=1.0, vx=1.25)
+    spec = Spec(avatar=1, motion=1, params=(1.0, 2.0, 3.0), t0=9.0)
+    moving = spec.model_copy(update={"placement": place})
+    standing = spec.model_copy(update={"placement": place.model_copy(update={"vx": 0.0})})
+    head = len(encode_tick(10.0, []))
+    assert len(encode_tick(10.0, [spec])) - head == 14  # the budgeted common record
+    assert len(encode_tick(10.0, [standing])) - head == 22
+    assert len(encode_tick(10.0, [moving])) - head == 26
+
+
+def test_naming_the_avatar_costs_2_bytes_and_only_when_set() -> None:
+    named = UPDATE.model_copy(update={"avatar": 7})
+    assert wire(encode(named), masked=True) == wire(encode(UPDATE), masked=True) + 2 == 23

@@ -42,6 +42,14 @@ def own(client: TestClient) -> int:
     return client.session.welcome.avatar
 
 
+async def carries_on(client: TestClient, slope: float = 0.25) -> None:
+    """``client`` can still send a spec and receives the tick that relays it."""
+    client.session.send_spec(SpecUpdate(motion=1, params=[slope], t0=0.0))
+    await client.flush()
+    await client.wait_for(lambda e: isinstance(e, TickReceived) and any(
+        s.avatar == own(client) and s.params == (slope,) for s in e.batch.specs))
+
+
 async def test_handshake_downloads_database_then_cache_is_warm(
     connect: Connect, server: WorldServer, database: bytes
 ) -> None:
@@ -135,19 +143,52 @@ async def test_invalid_spec_names_field_and_world_keeps_running(connect: Connect
     await watcher.wait_for(spec_of(watcher, own(bad)))
 
 
-async def test_oversized_frame_closes_1009(connect: Connect) -> None:
-    c = await connect()
+async def test_oversized_frame_closes_1009_and_others_carry_on(connect: Connect) -> None:
+    c, other = await connect(), await connect()
     await c.ws.send(b"\xc6" + bytes(5000))
     assert await c.closed_code() == 1009
+    await carries_on(other)
 
 
-async def test_flood_gets_rate_limit_then_close_1008(connect: Connect) -> None:
-    c = await connect()
+async def test_flood_gets_rate_limit_then_close_1008_and_others_carry_on(
+    connect: Connect,
+) -> None:
+    c, other = await connect(), await connect()
     ping = msgpack.packb({"t": "ping", "ct": 1.0})
     for _ in range(200):
         await c.ws.send(ping)
     assert await c.closed_code() == 1008
     assert any(e.error.code == "rate_limit" for e in c.of_type(ErrorReceived))
+    await carries_on(other)
+
+
+async def test_spec_for_someone_elses_avatar_is_refused(connect: Connect) -> None:
+    a, b = await connect(), await connect()
+    b.session.send_spec(SpecUpdate(motion=1, params=[0.5], t0=0.0, text=None))
+    await b.flush()
+    await a.wait_for(spec_of(a, own(b)))
+    a.session.send_spec(SpecUpdate(motion=3, params=[0.2, 1.2], t0=0.0, avatar=own(b)))
+    await a.flush()
+    err = (await a.wait_for(error_event("not_your_avatar"))).error
+    assert err.field == "avatar"
+    assert f"avatar {own(b)} is not yours" in err.message and str(own(a)) in err.message
+    # B's avatar is unchanged: no tick relays the forgery, and a late joiner sees the original.
+    late = await connect()
+    (snap,) = late.of_type(SnapshotReceived)
+    specs = {s.avatar: s for s in snap.snapshot.specs}
+    assert set(specs) == {own(b)} and specs[own(b)].motion == 1
+    assert specs[own(b)].params == (0.5,)
+    # A's connection stays, B still receives ticks and can drive its own avatar.
+    await carries_on(a, slope=1.0)
+    await carries_on(b, slope=-1.0)
+    forged = [s for e in b.of_type(TickReceived) for s in e.batch.specs
+              if s.avatar == own(b) and s.motion == 3]
+    assert forged == []
+    # Naming one's own avatar explicitly is fine.
+    a.session.send_spec(SpecUpdate(motion=1, params=[2.0], t0=0.0, avatar=own(a)))
+    await a.flush()
+    await b.wait_for(lambda e: isinstance(e, TickReceived) and any(
+        s.avatar == own(a) and s.params == (2.0,) for s in e.batch.specs))
 
 
 async def test_leave_is_broadcast_on_disconnect(connect: Connect) -> None:

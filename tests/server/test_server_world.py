@@ -11,7 +11,16 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import motion_db
-from protocol import Placement, SpecUpdate, decode_server, encode_tick
+from protocol import (
+    Placement,
+    Spec,
+    SpecUpdate,
+    TickBatch,
+    decode_server,
+    encode_placement,
+    encode_tick,
+    pack_tick,
+)
 from protocol.limits import TIME_WRAP_S
 from server.errors import SpecRejected, UnknownAvatar
 from server.ratelimit import TokenBucket
@@ -55,6 +64,13 @@ def world(catalogue: list[dict[str, Any]]) -> World:
 
 def update(motion: int, *params: float, **kw: Any) -> SpecUpdate:
     return SpecUpdate(motion=motion, params=params, t0=kw.pop("t0", 100.0), **kw)
+
+
+def tick(world: World, server_time: float = 100.0) -> dict[int, Spec]:
+    """``world.collect_tick()`` as one decoded TickBatch: avatar -> record."""
+    batch = decode_server(pack_tick(server_time, world.collect_tick()))
+    assert isinstance(batch, TickBatch)
+    return {s.avatar: s for s in batch.specs}
 
 
 def rejected(world: World, avatar: int, upd: SpecUpdate) -> SpecRejected:
@@ -126,7 +142,39 @@ def test_extrapolate_allows_one_spacing_and_text_rules() -> None:
     assert err.field == "text" and "10 UTF-8 bytes" in err.message
     err = rejected(world, a, update(2, *[0.0] * 6, text="x"))
     assert err.field == "text" and "helix takes no text" in err.message
-    assert world.apply(a, update(2, *[0.5] * 6)).text == "ABCDEFGH"  # text unchanged
+    assert world.apply(a, update(1, 0.3)).text == "ABCDEFGH"  # same motion: text kept
+
+
+def test_text_is_not_carried_into_a_motion_that_takes_none() -> None:
+    world = World(EXTRA, Clock())
+    a, watcher = world.join(), world.join()
+    world.apply(a, update(1, 0.2, text="hi"))
+    assert tick(world)[a].text == "hi"
+    assert world.apply(a, update(1, 0.3)).text == "hi"  # chalkboard again: still "hi"
+    assert tick(world)[a].text is None  # unchanged, so not resent
+    # chalkboard "hi" -> helix: the new motion has no text, and clients are told so.
+    assert world.apply(a, update(2, *[0.5] * 6)).text == ""
+    assert tick(world)[a].text == ""
+    assert world.spec(a) is not None and world.spec(a).text == ""  # type: ignore[union-attr]
+    # ... and back to the chalkboard without text: nothing is resurrected.
+    assert world.apply(a, update(1, 0.2)).text == ""
+    assert tick(world)[a].text is None
+    assert {s.avatar: s.text for s in world.snapshot()} == {a: ""}
+    assert watcher not in tick(world)
+
+
+def test_spec_naming_another_avatar_is_refused_and_world_unchanged(world: World) -> None:
+    a, b = world.join(), world.join()
+    world.apply(b, update(1, 0.5))
+    before = world.spec(b)
+    tick(world)
+    err = rejected(world, a, update(1, -1.0, avatar=b))
+    assert (err.code, err.field) == ("not_your_avatar", "avatar")
+    assert f"avatar {b} is not yours" in err.message and f"drives avatar {a}" in err.message
+    assert world.spec(b) == before and world.spec(a) is None
+    assert world.collect_tick() == []  # nothing changed, nothing to send
+    # Naming one's own avatar is allowed (and the same as naming none).
+    assert world.apply(a, update(1, 0.25, avatar=a)) == world.apply(a, update(1, 0.25))
 
 
 def test_t0_window_and_wrap(catalogue: list[dict[str, Any]]) -> None:
@@ -149,24 +197,57 @@ def test_collect_tick_latest_wins_and_placement_only_when_changed(world: World) 
     world.apply(a, update(1, -5.0, placement=place))
     world.apply(a, update(1, 3.0))
     world.apply(b, update(3, 0.0, 1.0))
-    first = {s.avatar: s for s in world.collect_tick()}
-    assert set(first) == {a, b}  # the avatar that sent nothing is invisible
-    assert first[a].params == (3.0,) and first[a].placement == place and first[a].text == ""
+    first = tick(world)
+    assert list(first) == [a, b]  # the avatar that sent nothing is invisible
+    assert first[a].params == (3.0,) and first[a].text == ""
+    assert first[a].placement is not None and encode_placement(first[a].placement) == (
+        encode_placement(place))  # the placement of the first update, within quantisation
     assert first[b].placement == ORIGIN
     assert world.collect_tick() == []
     world.apply(a, update(1, 4.0, placement=place))  # same placement again: unchanged
     world.apply(b, update(3, 0.1, 1.0, placement=Placement(x=5.0, z=0.0, heading=0.0)))
-    second = {s.avatar: s for s in world.collect_tick()}
+    second = tick(world)
     assert second[a].placement is None and second[a].text is None
     assert second[b].placement is not None and second[b].placement.x == 5.0
-    # The records encode as one valid tick.
-    decoded = decode_server(encode_tick(100.0, list(second.values())))
-    assert {s.avatar for s in decoded.specs} == {a, b}  # type: ignore[union-attr]
     snap = {s.avatar: s for s in world.snapshot()}
     assert set(snap) == {a, b} and all(s.placement and s.text is not None for s in snap.values())
     assert world.leave(a) is True and world.leave(silent) is False
     world.apply(b, update(3, 0.2, 1.0))
-    assert [s.avatar for s in world.collect_tick()] == [b]
+    assert list(tick(world)) == [b]
+
+
+def test_tick_records_are_what_encode_tick_makes_of_the_specs(world: World) -> None:
+    a, b = world.join(), world.join()
+    world.apply(a, update(1, 0.5, placement=Placement(x=1.0, z=2.0, heading=0.5, vx=1.0)))
+    world.apply(b, update(3, 0.0, 1.0))
+    full = [world.spec(a), world.spec(b)]
+    assert pack_tick(5.0, world.collect_tick()) == encode_tick(5.0, full)  # type: ignore[arg-type]
+    world.apply(a, update(1, 0.75))
+    bare = world.spec(a).model_copy(update={"placement": None, "text": None})  # type: ignore[union-attr]
+    assert pack_tick(5.0, world.collect_tick()) == encode_tick(5.0, [bare])
+
+
+def test_placement_change_is_judged_on_the_wire_bytes(world: World) -> None:
+    a = world.join()
+    world.apply(a, update(1, 0.0, placement=Placement(x=1.0, z=2.0, heading=0.5)))
+    tick(world)
+    # 0.1 mm away quantises to the same millimetre: receivers see no change.
+    world.apply(a, update(1, 0.1, placement=Placement(x=1.0001, z=2.0, heading=0.5)))
+    assert tick(world)[a].placement is None
+    # Moved and moved back within one tick: compared with the last tick, unchanged.
+    world.apply(a, update(1, 0.2, placement=Placement(x=3.0, z=2.0, heading=0.5)))
+    world.apply(a, update(1, 0.3, placement=Placement(x=1.0, z=2.0, heading=0.5)))
+    assert tick(world)[a].placement is None
+    # Moved within one tick and then only params changed: the move is still sent.
+    world.apply(a, update(1, 0.2, placement=Placement(x=3.0, z=2.0, heading=0.5)))
+    world.apply(a, update(1, 0.4))
+    got = tick(world)[a]
+    assert got.params[0] == pytest.approx(0.4, abs=1e-3)
+    assert got.placement is not None and got.placement.x == 3.0
+    # A velocity alone is a change.
+    world.apply(a, update(1, 0.4, placement=Placement(x=3.0, z=2.0, heading=0.5, vz=0.5)))
+    moved = tick(world)[a].placement
+    assert moved is not None and moved.vz == 0.5
 
 
 def test_leave_drops_pending_record(world: World) -> None:
