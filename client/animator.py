@@ -10,9 +10,11 @@ time ``at - t0`` (server time, seconds), in one vectorised call per evaluator:
    travel (whole cycles of displacement) is part of the model-space motion.
 2. World placement: heading about +Y, then the ground translation (x, z), plus the spec's
    ground velocity times ``at - t0`` (dead reckoning).
-3. Cross-fades: avatars whose motion changed less than ``blend_time`` ago are also
-   evaluated under their previous spec, in the same batched way, and blended with a
-   smoothstep weight of ``(at - since) / blend_time`` (positions lerp, orientations slerp).
+3. Cross-fades: avatars whose fade chain (``client.mirror``) is still fading are also
+   evaluated under their earlier specs, one batched call per chain level, and each level
+   is blended over the ones below it with a smoothstep weight of
+   ``(at - since_k) / blend_time`` (positions lerp, orientations slerp), so a switch in
+   the middle of a fade fades on from the blended pose.
 
 The result is a pure function of the specs and ``at``: every client, and an offline
 replay, computes the same poses for the same world at the same server time.
@@ -33,12 +35,10 @@ from synthesis.frame import FrameMode, FrameSampler, place
 from synthesis.pose import Pose
 from synthesis.quaternion import lerp, slerp
 
-from .mirror import Columns, Mirror
+from .mirror import BLEND_TIME, Columns, Mirror
 
 __all__ = ["BLEND_TIME", "Animator", "AvatarPoses", "EvalBatch", "Evaluator", "smoothstep"]
 
-#: Default cross-fade time between motions, seconds.
-BLEND_TIME = 0.3
 # Blended durations are kept positive, as synthesis.frame does.
 _MIN_DURATION = 1e-4
 
@@ -219,7 +219,14 @@ class Animator:
         return place(model, x, z, place_rows[:, 2])
 
     def poses(self, world: Mirror | Columns, at: float) -> AvatarPoses:
-        """Every avatar of ``world`` at server time ``at`` seconds, cross-fades included."""
+        """Every avatar of ``world`` at server time ``at`` seconds, cross-fades included.
+
+        Each avatar's fade chain (see ``client.mirror``) is shown bottom-up: the deepest
+        level still visible, then each newer level faded in over it with the weight
+        ``smoothstep((at - since_k) / blend_time)``.  One batched synthesis per level in
+        use (a loop over levels, not avatars); levels whose newer neighbour has fully
+        faded in are not evaluated.
+        """
         c = world.columns() if isinstance(world, Mirror) else world
         n = len(c)
         if n == 0:
@@ -228,18 +235,39 @@ class Animator:
                                np.zeros((0, self.segments, 4), dtype=np.float32))
         cur = self.world_poses(c.motion, c.params, c.t0, c.place, at, c.texts)
         pos, ori = cur.positions, cur.orientations
-        if self.blend_time > 0.0:
-            w = smoothstep((at - c.since) / self.blend_time)
-            rows = np.flatnonzero(c.has_prev & (w < 1.0))
-            if rows.size:
-                prev = self.world_poses(
-                    c.prev_motion[rows], c.prev_params[rows], c.prev_t0[rows],
-                    c.prev_place[rows], at, _take(c.texts, rows))
-                u = np.broadcast_to(w[rows, None], (rows.size, self.segments))
-                pos = pos.copy()
-                ori = ori.copy()
-                pos[rows] = lerp(prev.positions, pos[rows], u.astype(np.float32))
-                ori[rows] = slerp(prev.orientations, ori[rows], u.astype(np.float32))
+        levels = c.levels
+        if self.blend_time > 0.0 and levels:
+            # since of level 0..L (level 0 is the current spec); w[:, k] fades level k in.
+            since = np.concatenate([c.since[:, None], c.since[:, None] + c.chain_since], 1)
+            w = smoothstep((at - since) / self.blend_time)
+            # need[:, k]: level k is visible (every newer level is still fading in).
+            need = np.ones((n, levels + 1), dtype=bool)
+            need[:, 1:] = np.cumprod(c.chain_has & (w[:, :levels] < 1.0), axis=1) > 0
+            if need[:, 1].any():
+                pos, ori = pos.copy(), ori.copy()
+                shown_p = np.zeros_like(pos)
+                shown_q = np.zeros_like(ori)
+                for k in range(levels, -1, -1):  # deepest level first
+                    rows = np.flatnonzero(need[:, k])
+                    if not rows.size:
+                        continue
+                    if k == 0:
+                        lp, lq = pos[rows], ori[rows]
+                    else:
+                        j = k - 1
+                        level = self.world_poses(
+                            c.chain_motion[rows, j], c.chain_params[rows, j],
+                            c.since[rows] + c.chain_t0[rows, j], c.chain_place[rows, j], at,
+                            tuple(c.chain_texts[rows, j]))
+                        lp, lq = level.positions, level.orientations
+                    below = need[rows, k + 1] if k < levels else np.zeros(rows.size, bool)
+                    u = np.broadcast_to(w[rows, k, None], (rows.size, self.segments)
+                                        ).astype(np.float32)
+                    shown_p[rows] = np.where(below[:, None, None],
+                                             lerp(shown_p[rows], lp, u), lp)
+                    shown_q[rows] = np.where(below[:, None, None],
+                                             slerp(shown_q[rows], lq, u), lq)
+                pos, ori = shown_p, shown_q
         return AvatarPoses(c.ids.copy(), np.ascontiguousarray(pos, dtype=np.float32),
                            np.ascontiguousarray(ori, dtype=np.float32))
 

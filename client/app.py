@@ -20,17 +20,20 @@ import contextlib
 import math
 import os
 import random
+import urllib.parse
+from collections import deque
 from collections.abc import AsyncIterator, Callable, Sequence
 from dataclasses import dataclass
 
 import websockets
 from websockets.asyncio.client import ClientConnection
-from websockets.exceptions import ConnectionClosed, InvalidHandshake
+from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
 
 import motion_db
 from motion_db import Database
 from protocol import (
     MAX_FRAME,
+    MAX_TEXT_BYTES,
     ClientSession,
     DatabaseCached,
     DatabaseProgress,
@@ -50,9 +53,12 @@ from .animator import Animator, AvatarPoses
 from .cache import DatabaseCache
 from .clock import ClockSync
 from .continuity import continue_params, quantize, start_motion
-from .mirror import Mirror
+from .mirror import CONTINUOUS_KINDS, Mirror
 
-__all__ = ["ClientStats", "World", "connect"]
+__all__ = ["MAX_ERRORS", "ClientStats", "World", "check_url", "connect"]
+
+#: Server errors (and connection failures) kept on a World, newest last.
+MAX_ERRORS = 100
 
 _BACKOFF_START = 0.2
 _BACKOFF_MAX = 5.0
@@ -83,7 +89,9 @@ class World:
 
     ``avatar_id``: our avatar (may change after a reconnect).  ``database``/``db_hash``:
     the world's motion database and its SHA-256.  ``mirror``: every avatar's spec as the
-    server relayed it.  ``stats``: traffic counters.  ``errors``: Errors the server sent.
+    server relayed it.  ``stats``: traffic counters.  ``errors``: the last MAX_ERRORS
+    Errors the server sent, one line each (``"code field: message"``); ``stats.
+    errors_received`` counts them all.  ``connection_errors``: the last lost connections.
     """
 
     def __init__(self, url: str, cache: DatabaseCache, name: str, interp_delay: float,
@@ -101,7 +109,8 @@ class World:
         self.mirror = Mirror()
         self.clock = ClockSync()
         self.stats = ClientStats()
-        self.errors: list[str] = []
+        self.errors: deque[str] = deque(maxlen=MAX_ERRORS)
+        self.connection_errors: deque[str] = deque(maxlen=MAX_ERRORS)
         self.tick_hz = 20.0
         self._own: Spec | None = None      # our latest spec, quantised, on the current clock
         self._sent: Spec | None = None     # the last one written on this connection
@@ -202,19 +211,51 @@ class World:
             out.append(v)
         return tuple(out)
 
+    def text_max(self, motion: int) -> int:
+        """UTF-8 bytes of text ``motion`` takes (0: none; at most MAX_TEXT_BYTES)."""
+        db = self._require_db()
+        grid = len(db.motions)
+        return min(int(db.paths[motion - grid].text_max), MAX_TEXT_BYTES) if (
+            motion >= grid) else 0
+
+    def check_text(self, motion: int, text: str | None) -> str | None:
+        """``text`` if ``motion`` takes it and it fits (<= ``text_max`` UTF-8 bytes), else
+        ValueError naming ``text``; None (and "" for a motion without text) gives None."""
+        limit = self.text_max(motion)
+        if text is None or (text == "" and limit == 0):  # "" is no text at all
+            return None
+        name = self._require_db().names[motion]
+        if limit == 0:
+            raise ValueError(f"Expected no `text` for {name!r}: it takes no text, "
+                             f"got {text!r}")
+        size = len(text.encode("utf-8"))
+        if size > limit:
+            raise ValueError(f"Expected `text` of at most {limit} UTF-8 bytes for {name!r}, "
+                             f"got {size}")
+        return text
+
     def set_motion(self, motion: str | int, params: Sequence[float] | None = None,
                    placement: Placement | None = None, text: str | None = None) -> Spec:
         """Start ``motion`` (name or index) now; receivers cross-fade from the old one.
 
         params: in the axes' units (None: mid-range); placement: where (None: stay where
-        the avatar is); text: for text-driven motions.  Returns the spec, quantised as
-        sent; it goes out with the next tick-rate slot.
+        the avatar is); text: for text-driven motions (None: the current text if the
+        motion stays the same, else none; ValueError for a motion that takes none or a
+        text over its ``text_max`` UTF-8 bytes).  The same pose or cyclic motion again
+        (no placement, same text) is a continuous change of params, not a restart.
+        Returns the spec, quantised as sent; it goes out with the next tick-rate slot.
         """
         index = self._motion_index(motion)
         values = self.check_params(index, params)
+        text = self.check_text(index, text)
         assert self.animator is not None
-        spec = start_motion(self.animator, self._own, index, values, self.server_time(),
-                            placement, text)
+        own, now = self._own, self.server_time()
+        if (own is not None and own.motion == index and placement is None
+                and text in (None, own.text)
+                and self.animator.kinds[index] in CONTINUOUS_KINDS):
+            # Restarting a timeless pose or a cycle would only jump its phase.
+            return self._queue(continue_params(self.animator, own, values, now))
+        spec = start_motion(self.animator, own, index, values, now, placement, text)
         return self._queue(spec)
 
     def set_params(self, params: Sequence[float]) -> Spec:
@@ -237,8 +278,14 @@ class World:
     def _queue(self, spec: Spec) -> Spec:
         avatar = self.avatar_id if self.avatar_id is not None else 0
         own = quantize(spec.model_copy(update={"avatar": avatar}))
-        if own.text is None and self._own is not None:
-            own = own.model_copy(update={"text": self._own.text})
+        text = own.text
+        if self.text_max(own.motion) == 0:
+            text = ""  # never carried into a motion that takes none
+        elif text is None:  # unchanged: kept while the motion stays, not across
+            kept = self._own is not None and self._own.motion == own.motion
+            text = self._own.text if kept and self._own is not None else ""
+        if text != own.text:
+            own = own.model_copy(update={"text": text})
         self._own = own
         self._wake.set()
         return own
@@ -278,12 +325,12 @@ class World:
                     reached_live = await self._serve(ws)
             except _Retry:
                 continue  # the cache corrected itself; ask again at once
-            except (OSError, ConnectionClosed, InvalidHandshake, TimeoutError,
+            except (OSError, ConnectionClosed, InvalidHandshake, InvalidURI, TimeoutError,
                     ProtocolError) as exc:
                 if not self._live.done():
                     self._fail(exc)
                     return
-                self.errors.append(f"connection: {exc!r}")
+                self.connection_errors.append(f"connection: {exc!r}")
             except Exception as exc:  # a bug must not leave connect() waiting forever
                 if not self._live.done():
                     self._fail(exc)
@@ -308,7 +355,7 @@ class World:
         self._live.set_exception(ConnectionError(f"{self.url}: {exc!r}{detail}"))
 
     def _fatal(self) -> bool:
-        return any(e.split(":", 1)[0] in _FATAL_CODES for e in self.errors)
+        return any(e.split(":", 1)[0].split(" ", 1)[0] in _FATAL_CODES for e in self.errors)
 
     async def _serve(self, ws: ClientConnection) -> bool:
         """One connection: handshake, then events until it closes.  True if it went LIVE."""
@@ -355,7 +402,12 @@ class World:
                     elif isinstance(event, ErrorReceived):
                         self.stats.errors_received += 1
                         err = event.error
-                        self.errors.append(f"{err.code}: {err.message}")
+                        msg = err.message
+                        if err.field and not msg.startswith(f"{err.field}:"):
+                            msg = f"{err.field}: {msg}"
+                        text = f"{err.code} {msg}" if err.field else f"{err.code}: {msg}"
+                        line = " ".join(text.split())  # one line, whatever it says
+                        self.errors.append(line)
                     else:
                         self.mirror.apply_event(event, self.server_time())
                 if session.state is State.LIVE and not went_live:
@@ -397,6 +449,8 @@ class World:
         self.database = motion_db.loads(data)
         self.db_hash = digest
         self.animator = Animator(self.database)
+        # Which same-motion specs fade depends on the kinds: a mirror for this database.
+        self.mirror = Mirror(self.animator.kinds, self.animator.blend_time)
         self._own = None  # another database: our old motion index means nothing here
 
     def _go_live(self) -> None:
@@ -416,8 +470,12 @@ class World:
             self._wake.clear()
             own = self._own
             if own is not None and own != self._sent and session.state is State.LIVE:
+                # Text only for motions that take it, and only when it changes.
+                sent = self._sent
+                fresh = sent is None or sent.motion != own.motion or sent.text != own.text
+                text = own.text if self.text_max(own.motion) and fresh else None
                 session.send_spec(SpecUpdate(motion=own.motion, params=own.params, t0=own.t0,
-                                             placement=own.placement, text=own.text or None))
+                                             placement=own.placement, text=text))
                 self._sent = own
                 await self._flush()
             await asyncio.sleep(1.0 / self.tick_hz)
@@ -453,8 +511,23 @@ class World:
                 await ws.close()
         if self._task is not None:
             self._task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
+            # A task that failed has reported it through connect(); don't hide that here.
+            with contextlib.suppress(asyncio.CancelledError, Exception):
                 await self._task
+
+
+def check_url(url: str) -> str:
+    """``url`` if it is a WebSocket URL with a host (``ws://HOST:PORT[/path]``), else
+    ValueError naming ``url``."""
+    try:
+        parts = urllib.parse.urlsplit(url)
+        port = parts.port
+    except ValueError as exc:
+        raise ValueError(f"Expected `url` like ws://HOST:PORT, got {url!r} ({exc})") from None
+    if parts.scheme not in ("ws", "wss") or not parts.hostname:
+        raise ValueError(f"Expected `url` like ws://HOST:PORT, got {url!r}")
+    del port
+    return url
 
 
 @contextlib.asynccontextmanager
@@ -468,8 +541,10 @@ async def connect(url: str, *, cache_dir: str | os.PathLike[str] | None = None,
     estimated server time at which ``World.poses()`` evaluates; reconnect: reconnect with
     backoff after a lost connection; progress: called with (received, total) bytes while
     the database downloads.  Yields once the database is loaded and the session is LIVE;
-    raises ConnectionError if the first connection fails.
+    raises ValueError for a URL that is not ``ws://`` / ``wss://`` with a host, and
+    ConnectionError if the first connection fails.
     """
+    check_url(url)
     world = World(url, DatabaseCache(cache_dir), name, interp_delay, reconnect, progress)
     world._task = asyncio.create_task(world._run(), name="marionet-client")
     try:

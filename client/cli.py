@@ -4,8 +4,11 @@ Like a real client without the drawing: it joins the world, sets a motion (defau
 first cyclic motion type at mid-range params) or plays a ``--script``, and every frame
 synthesizes all avatars in one batched call.  Frames run on absolute times (frame k at
 ``start + k / fps``), never ``t += dt``.  A one-line status goes to stderr (avatars seen,
-bytes/s in and out, frame time); ``--json OUT`` writes a summary at exit.  Ctrl-C, SIGTERM
-and ``--duration`` end it cleanly (exit status 0).
+bytes/s in and out, frame time, server errors); every Error the server sends is printed on
+stderr as one line (``avatar-client: server refused: CODE FIELD: MESSAGE``).  ``--json OUT``
+writes a summary at exit.  Ctrl-C, SIGTERM and ``--duration`` end it cleanly (exit status
+0).  Bad arguments are refused before connecting with one line ``avatar-client: error: ...``
+and exit status 2; a failure at run time (no server, the server closed us) exits 1.
 """
 
 from __future__ import annotations
@@ -14,6 +17,8 @@ import argparse
 import asyncio
 import contextlib
 import json
+import math
+import os
 import signal
 import sys
 import time
@@ -21,13 +26,19 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from protocol import Placement
+from protocol import MAX_TEXT_BYTES, Placement
 
-from .app import World, connect
+from .app import World, check_url, connect
 from .script import Action, parse_script
 from .viewer.cli import add_view_arguments, open_viewer
 
-__all__ = ["build_parser", "main", "run"]
+__all__ = ["UsageError", "build_parser", "check_args", "main", "run"]
+
+_PROG = "avatar-client"
+
+
+class UsageError(ValueError):
+    """A bad command line (exit status 2)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -66,6 +77,82 @@ def _default_motion(world: World) -> int:
     return kinds.index("cyclic") if "cyclic" in kinds else 0
 
 
+def _one_line(exc: BaseException) -> str:
+    # pydantic and friends write several lines; the user gets the first one that says it.
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    return "; ".join(lines[:2]) if lines else type(exc).__name__
+
+
+def _parse_params(text: str | None) -> list[float] | None:
+    if text is None:
+        return None
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise UsageError(f"--params: expected comma-separated numbers, got {text!r}") from None
+    if not all(math.isfinite(v) for v in values):
+        raise UsageError(f"--params: expected finite numbers, got {text!r}")
+    return values
+
+
+def _check_writable(path: Path) -> None:
+    if path.is_dir():
+        raise UsageError(f"--json: {str(path)!r} is a directory")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise UsageError(f"--json: directory {str(parent)!r} does not exist")
+    if not os.access(path if path.exists() else parent, os.W_OK):
+        raise UsageError(f"--json: {str(path)!r} is not writable")
+
+
+def _check_script(actions: Sequence[Action], path: Path) -> None:
+    # Without a motion there is nothing for params or a placement to change.
+    moving = not actions or actions[0].at > 0.0
+    for a in actions:
+        if a.motion is not None:
+            moving = True
+        elif not moving:
+            what = "params" if a.params is not None else "placement"
+            raise UsageError(f"--script {str(path)!r}: the action at {a.at:g} s changes "
+                             f"{what} before any motion is set (give `motion` first)")
+
+
+def check_args(args: argparse.Namespace) -> list[Action]:
+    """Validate ``args`` before connecting; returns the script's actions (UsageError with
+    a one-line reason otherwise).  Also sets ``args.param_values``."""
+    check_url(args.url)
+    if not (math.isfinite(args.fps) and args.fps > 0):
+        raise UsageError(f"--fps: expected a number > 0, got {args.fps}")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise UsageError(f"--duration: expected seconds > 0, got {args.duration}")
+    args.param_values = _parse_params(args.params)
+    if args.text is not None and len(args.text.encode("utf-8")) > MAX_TEXT_BYTES:
+        raise UsageError(f"--text: expected at most {MAX_TEXT_BYTES} UTF-8 bytes, "
+                         f"got {len(args.text.encode('utf-8'))}")
+    if args.json is not None:
+        _check_writable(args.json)
+    actions: list[Action] = []
+    if args.script is not None:
+        try:
+            actions = parse_script(args.script.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError) as exc:
+            raise UsageError(f"--script: cannot read {str(args.script)!r}: "
+                             f"{_one_line(exc)}") from None
+        except ValueError as exc:
+            raise UsageError(f"--script {str(args.script)!r}: {_one_line(exc)}") from None
+        _check_script(actions, args.script)
+    return actions
+
+
+def _report_errors(world: World, printed: int) -> int:
+    """Print the server errors received since ``printed`` on stderr; returns the count."""
+    total = world.stats.errors_received
+    for line in list(world.errors)[len(world.errors) - min(total - printed,
+                                                          len(world.errors)):]:
+        print(f"{_PROG}: server refused: {line}", file=sys.stderr)
+    return total
+
+
 def _apply(world: World, action: Action) -> None:
     place = None
     if action.placement is not None:
@@ -80,9 +167,12 @@ def _apply(world: World, action: Action) -> None:
         world.set_placement(*action.placement)
 
 
-async def run(args: argparse.Namespace) -> dict[str, Any]:
-    """Run the client as configured by ``args``; returns the summary."""
-    actions = parse_script(args.script.read_text(encoding="utf-8")) if args.script else []
+async def run(args: argparse.Namespace, actions: Sequence[Action] | None = None
+              ) -> dict[str, Any]:
+    """Run the client as configured by ``args`` (checked by :func:`check_args`, whose
+    actions may be passed); returns the summary."""
+    if actions is None:
+        actions = check_args(args)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -90,14 +180,17 @@ async def run(args: argparse.Namespace) -> dict[str, Any]:
     quiet = args.quiet
     frames, frame_s, frame_max = 0, 0.0, 0.0
     seen: set[int] = set()
+    printed = 0
     try:
         async with connect(args.url, cache_dir=args.cache_dir, name=args.name,
                            progress=None if quiet else _progress_bar) as world:
             if not actions or actions[0].at > 0.0:
-                params = [float(v) for v in args.params.split(",")] if args.params else None
                 motion: str | int = _default_motion(world) if args.motion is None else (
                     int(args.motion) if args.motion.isdigit() else args.motion)
-                world.set_motion(motion, params, text=args.text)
+                try:
+                    world.set_motion(motion, args.param_values, text=args.text)
+                except (ValueError, KeyError) as exc:  # known only once the db is here
+                    raise UsageError(_one_line(exc).strip("'\"")) from None
             views = contextlib.AsyncExitStack()
             # The viewer shows the poses this loop synthesizes: still one call per frame.
             viewer = await views.enter_async_context(
@@ -127,6 +220,8 @@ async def run(args: argparse.Namespace) -> dict[str, Any]:
                 spent = time.perf_counter() - began
                 if viewer is not None:
                     viewer.publish(poses)
+                if world.stats.errors_received != printed:
+                    printed = _report_errors(world, printed)
                 frames += 1
                 frame_s += spent
                 frame_max = max(frame_max, spent)
@@ -139,11 +234,13 @@ async def run(args: argparse.Namespace) -> dict[str, Any]:
                         f"\ravatar {world.avatar_id} | avatars {len(world.mirror)} "
                         f"(seen {len(seen)}) | in {(world.bytes_in - last_in) / dt:.0f} B/s "
                         f"out {(world.bytes_out - last_out) / dt:.0f} B/s | frame "
-                        f"{1000 * spent:.2f} ms | {'live' if world.connected else 'offline'}  ")
+                        f"{1000 * spent:.2f} ms | errors {world.stats.errors_received} | "
+                        f"{'live' if world.connected else 'offline'}  ")
                     sys.stderr.flush()
                     last_in, last_out, last_t = world.bytes_in, world.bytes_out, now
                     next_status = now + 1.0
             await views.aclose()
+            printed = _report_errors(world, printed)
             if not quiet:
                 sys.stderr.write("\n")
             return {
@@ -162,6 +259,7 @@ async def run(args: argparse.Namespace) -> dict[str, Any]:
                 "clock_offset_s": world.clock.offset,
                 "round_trip_s": world.clock.round_trip,
                 "errors": list(world.errors),
+                "errors_received": world.stats.errors_received,
             }
     finally:
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -185,14 +283,23 @@ def joined_params(argv: Sequence[str]) -> list[str]:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``avatar-client``; returns the exit status."""
     args = build_parser().parse_args(joined_params(sys.argv[1:] if argv is None else argv))
-    if not args.fps > 0:
-        print("avatar-client: error: --fps must be > 0", file=sys.stderr)
+    try:
+        actions = check_args(args)
+    except ValueError as exc:
+        print(f"{_PROG}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     try:
-        summary = asyncio.run(run(args))
-    except (ConnectionError, ValueError, KeyError, OSError) as exc:
-        print(f"avatar-client: error: {exc}", file=sys.stderr)
+        summary = asyncio.run(run(args, actions))
+    except UsageError as exc:
+        print(f"{_PROG}: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except (ConnectionError, ValueError, KeyError, OSError, RuntimeError) as exc:
+        print(f"{_PROG}: error: {_one_line(exc).strip(chr(39) + chr(34))}", file=sys.stderr)
         return 1
     if args.json is not None:
-        args.json.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        try:
+            args.json.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        except OSError as exc:
+            print(f"{_PROG}: error: --json: {_one_line(exc)}", file=sys.stderr)
+            return 1
     return 0

@@ -1,9 +1,13 @@
 """Reading message logs, and offline replay: the world as clients saw it, at any server time.
 
 :func:`read_log` reads one ``.mlog`` file or a directory of rotated files (written by
-``avatar-server --log DIR``; format in ``docs/LOGS.md``).  Damaged stretches (a torn tail
-after a crash, flipped bytes, garbage) are skipped with a :class:`LogDamaged` warning and
-listed in :attr:`Log.damage`; every valid record before and after them is kept.
+``avatar-server --log DIR``; format in ``docs/LOGS.md``) **file by file**: it checks every
+file once (header, record count, damage, time span) and keeps only that; the records are
+decoded again, one file at a time, whenever :meth:`Log.iter_records` is walked, so memory
+holds one file's bytes at most (a decoded record takes ~40 times its bytes).  Damaged
+stretches (a torn tail after a crash, flipped bytes, garbage) are skipped with a
+:class:`LogDamaged` warning and listed in :attr:`Log.damage`; every valid record before
+and after them is kept.
 
 :class:`Replay` turns the records into the sequence of world states clients received: the
 specs logged between two tick records are published at the second one, collapsed to the
@@ -12,18 +16,24 @@ once.  Each state is a :class:`~client.mirror.Mirror` fed the same way a live cl
 is, and poses come from the client's own :class:`~client.animator.Animator`, so
 ``Replay.poses(t)`` equals what a live client computed for server time ``t`` once it had
 received every tick up to ``t``.  :meth:`Replay.export` synthesizes every avatar at a
-fixed frame rate (batched over frames and avatars) and writes one BVH or npz per avatar.
+fixed frame rate, streaming: :meth:`Replay.frame_chunks` yields bounded batches of
+avatar-frames in time order, and ``client.replay`` spools them per avatar (bounded
+memory, temporary files next to the output) into one BVH or npz per avatar.
 """
 
 from __future__ import annotations
 
+import math
 import os
+import re
+import tempfile
 import warnings
 from collections import Counter
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, field, fields, replace
+from itertools import chain
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,6 +43,7 @@ from motion_db.archive import content_hash
 from protocol import Spec
 from protocol.logfile import (
     Damage,
+    EndRecord,
     Header,
     JoinRecord,
     LeaveRecord,
@@ -48,16 +59,19 @@ from protocol.logfile import (
 from .animator import Animator, AvatarPoses
 from .cache import DatabaseCache
 from .mirror import Columns, Mirror
+from .replay_export import BvhWriter, FrameChunk, NpzWriter, Spool, Writer, groups
 
 __all__ = [
-    "Log", "LogDamaged", "LogFile", "LogSummary", "Replay", "Step", "find_database",
-    "parse_log", "read_log",
+    "MAX_FPS", "FrameChunk", "Log", "LogDamaged", "LogFile", "LogSummary", "Replay", "Step",
+    "find_database", "parse_log", "read_log",
 ]
 
 Progress = Callable[[int, int], None]
-_T = TypeVar("_T", bound=np.generic)
+#: Highest export frame rate, frames per second.
+MAX_FPS = 1000.0
 # Rows (avatar-frames) per batched synthesis call of an export.
 _CHUNK_ROWS = 4096
+_NAME = re.compile(r"world-(\d{6,})\.mlog")
 
 
 class LogDamaged(UserWarning):
@@ -76,12 +90,62 @@ class LogFile:
     damage: tuple[Damage, ...]
 
 
-@dataclass(frozen=True)
 class Log:
-    """A whole log: the files in sequence order and all their records, in order."""
+    """A whole log: the files in sequence order, checked once; records decoded on demand.
 
-    files: tuple[LogFile, ...]
-    records: tuple[Record, ...]
+    ``sources``: ``(name, load)`` per file in sequence order, ``load()`` returning the
+    file's bytes (called once here and once per :meth:`iter_records` walk).  Files whose
+    headers name another world or database than the first are refused with
+    :class:`LogFormatError`; damage is reported by a :class:`LogDamaged` warning.
+    """
+
+    def __init__(self, sources: Sequence[tuple[str, Callable[[], bytes]]]) -> None:
+        self._sources = tuple(sources)
+        self._records: tuple[Record, ...] | None = None
+        files: list[LogFile] = []
+        first: Header | None = None
+        start, end, self.ended = math.inf, -math.inf, False
+        for name, load in self._sources:  # one file's bytes and records alive at a time
+            data = load()
+            result = scan(data)
+            header = result.records[0] if result.records and isinstance(
+                result.records[0], Header) and result.offsets[0] == 0 else None
+            if header is not None:
+                if first is None:
+                    first = header
+                elif (header.world, header.db_hash) != (first.world, first.db_hash):
+                    raise LogFormatError(f"{name}: world {header.world!r} / database "
+                                         f"{header.db_hash.hex()[:16]} differ from the first "
+                                         f"file's")
+            if result.damage:
+                warnings.warn(f"{name}: skipped damaged log bytes: {describe(result.damage)}",
+                              LogDamaged, stacklevel=3)
+            for r in result.records:
+                t = _times(r)
+                start, end = min(start, t), max(end, t)
+                self.ended = self.ended or isinstance(r, EndRecord)
+            files.append(LogFile(name, len(data), header, len(result.records), result.damage))
+            del data, result
+        self.files = tuple(files)
+        #: Server time of the first and the last record (0.0 for an empty log), seconds.
+        self.start = start if files and start <= end else 0.0
+        self.end = end if files and start <= end else 0.0
+
+    def iter_records(self) -> Iterator[Record]:
+        """Every record of every file, in order, decoding one file at a time."""
+        if self._records is not None:
+            yield from self._records
+            return
+        for _, load in self._sources:
+            yield from scan(load()).records
+
+    @property
+    def records(self) -> tuple[Record, ...]:
+        """Every record, all in memory (kept after the first use: for small logs and tests;
+        long logs are better walked with :meth:`iter_records`)."""
+        if self._records is None:
+            self._records = tuple(self.iter_records())
+        return self._records
 
     @property
     def header(self) -> Header:
@@ -103,42 +167,28 @@ class Log:
 
 
 def parse_log(blobs: Sequence[tuple[str, bytes]]) -> Log:
-    """A :class:`Log` from ``(name, bytes)`` of each file, in sequence order (pure).
+    """A :class:`Log` from ``(name, bytes)`` of each file, in sequence order (pure)."""
+    def loader(data: bytes) -> Callable[[], bytes]:
+        return lambda: data
 
-    Files whose headers name another world or database than the first are refused with
-    :class:`LogFormatError`; damage is reported by a :class:`LogDamaged` warning.
-    """
-    files: list[LogFile] = []
-    records: list[Record] = []
-    first: Header | None = None
-    for name, data in blobs:
-        result = scan(data)
-        header = result.records[0] if result.records and isinstance(
-            result.records[0], Header) and result.offsets[0] == 0 else None
-        if header is not None:
-            if first is None:
-                first = header
-            elif (header.world, header.db_hash) != (first.world, first.db_hash):
-                raise LogFormatError(f"{name}: world {header.world!r} / database "
-                                     f"{header.db_hash.hex()[:16]} differ from the first file's")
-        if result.damage:
-            warnings.warn(f"{name}: skipped damaged log bytes: {describe(result.damage)}",
-                          LogDamaged, stacklevel=3)
-        files.append(LogFile(name, len(data), header, len(result.records), result.damage))
-        records.extend(result.records)
-    return Log(tuple(files), tuple(records))
+    return Log([(name, loader(data)) for name, data in blobs])
 
 
 def read_log(path: str | os.PathLike[str]) -> Log:
-    """Read one log file, or every ``world-NNNNNN.mlog`` of a directory, in order."""
+    """Read one log file, or every ``world-NNNNNN.mlog`` of a directory in sequence order,
+    one file at a time (see :class:`Log`)."""
     p = Path(path)
     if p.is_dir():
-        paths = sorted(p.glob("world-*.mlog"))
+        found = sorted((int(m.group(1)), q) for q in p.iterdir()
+                       if (m := _NAME.fullmatch(q.name)) and q.is_file())
+        paths = [q for _, q in found]
         if not paths:
             raise FileNotFoundError(f"{p}: no world-*.mlog files")
-    else:
+    elif p.exists():
         paths = [p]
-    return parse_log([(q.name, q.read_bytes()) for q in paths])
+    else:
+        raise FileNotFoundError(f"{p}: no such log file or directory")
+    return Log([(q.name, q.read_bytes) for q in paths])
 
 
 def find_database(db_hash: bytes, db_file: str | os.PathLike[str] | None = None,
@@ -172,6 +222,29 @@ class Step:
     left: tuple[int, ...] = ()
 
 
+def _iter_steps(records: Iterable[Record]) -> Iterator[Step]:
+    pending: dict[int, Spec] = {}
+    started = False
+    for r in records:
+        if isinstance(r, SpecRecord):
+            pending.pop(r.spec.avatar, None)  # keep tick order = first-dirty order
+            pending[r.spec.avatar] = r.spec
+        elif isinstance(r, TickRecord):
+            if pending:
+                started = True
+                yield Step(r.time, tuple(pending.values()))
+            pending = {}
+        elif isinstance(r, LeaveRecord):
+            pending.pop(r.avatar, None)
+            if r.visible:
+                started = True
+                yield Step(r.time, left=(r.avatar,))
+        elif isinstance(r, SnapshotRecord) and not started and r.specs:
+            # Only the start of a file read on its own: otherwise it repeats known state.
+            started = True
+            yield Step(r.time, r.specs)
+
+
 @dataclass
 class _AvatarInfo:
     joined: float | None = None
@@ -182,7 +255,9 @@ class _AvatarInfo:
 
 @dataclass(frozen=True)
 class LogSummary:
-    """What ``avatar-replay --inspect`` prints.  Times are server seconds."""
+    """What ``avatar-replay --inspect`` prints.  Times are server seconds; ``end`` is the
+    End record's time (clean shutdown, ``ended``) or else the last record's (the last
+    tick: a quiet world still writes one per second)."""
 
     world: str
     db_hash: str
@@ -191,13 +266,14 @@ class LogSummary:
     bytes: int
     start: float
     end: float
+    ended: bool
     counts: dict[str, int]
     avatars: dict[int, dict[str, Any]]
     damage: list[str]
 
     @property
     def duration(self) -> float:
-        """Seconds from the first to the last record."""
+        """Seconds from the first record to the end."""
         return max(0.0, self.end - self.start)
 
     def format(self) -> str:
@@ -207,6 +283,8 @@ class LogSummary:
                  f"files      {self.files} ({self.bytes} bytes)",
                  (f"duration   {self.duration:.3f} s (server time {self.start:.3f} .. "
                   f"{self.end:.3f})"),
+                 "stopped    " + ("cleanly (end record)" if self.ended else
+                                  "no end record: cut short (crash or SIGKILL)"),
                  "records    " + ", ".join(f"{k} {v}" for k, v in self.counts.items()),
                  f"avatars    {len(self.avatars)}"]
         for avatar, info in self.avatars.items():
@@ -226,7 +304,9 @@ class Replay:
 
     ``log``: from :func:`read_log`.  ``database``: the world's database (its hash is the
     caller's business, see :func:`find_database`).  ``animator``: defaults to
-    ``Animator(database)``, exactly what a live client builds.
+    ``Animator(database)``, exactly what a live client builds.  :attr:`steps` (random
+    access, :meth:`poses`) is built on first use; :meth:`summary` and :meth:`export`
+    stream the log instead.
     """
 
     def __init__(self, log: Log, database: Database | None = None,
@@ -235,40 +315,26 @@ class Replay:
         self.database = database
         self.animator = animator if animator is not None else (
             Animator(database) if database is not None else None)
-        self.steps = self._steps(log.records)
-        self._step_times = np.array([s.time for s in self.steps], dtype=np.float64)
+        self._steps: tuple[Step, ...] | None = None
+        self._step_times = np.zeros(0, dtype=np.float64)
 
-    @staticmethod
-    def _steps(records: Sequence[Record]) -> tuple[Step, ...]:
-        steps: list[Step] = []
-        pending: dict[int, Spec] = {}
-        for r in records:
-            if isinstance(r, SpecRecord):
-                pending.pop(r.spec.avatar, None)  # keep tick order = first-dirty order
-                pending[r.spec.avatar] = r.spec
-            elif isinstance(r, TickRecord):
-                if pending:
-                    steps.append(Step(r.time, tuple(pending.values())))
-                pending = {}
-            elif isinstance(r, LeaveRecord):
-                pending.pop(r.avatar, None)
-                if r.visible:
-                    steps.append(Step(r.time, left=(r.avatar,)))
-            elif isinstance(r, SnapshotRecord) and not steps and r.specs:
-                # Only the start of a file read on its own: otherwise it repeats known state.
-                steps.append(Step(r.time, r.specs))
-        return tuple(steps)
+    @property
+    def steps(self) -> tuple[Step, ...]:
+        """Every world state change, in time order (all in memory)."""
+        if self._steps is None:
+            self._steps = tuple(_iter_steps(self.log.iter_records()))
+            self._step_times = np.array([s.time for s in self._steps], dtype=np.float64)
+        return self._steps
 
     # ------------------------------------------------------------- inspect
 
     def summary(self) -> LogSummary:
-        """Avatars, duration, record counts, bytes, database hash, damage."""
+        """Avatars, duration, record counts, bytes, database hash, damage (one pass)."""
         log = self.log
         header = log.header
         counts: Counter[str] = Counter()
         info: dict[int, _AvatarInfo] = {}
-        times = [_times(r) for r in log.records]
-        for r in log.records:
+        for r in log.iter_records():
             counts[type(r).__name__.removesuffix("Record").lower()] += 1
             if isinstance(r, JoinRecord):
                 info.setdefault(r.avatar, _AvatarInfo()).joined = r.time
@@ -284,23 +350,23 @@ class Replay:
         damage = [f"{name}: {d.length} bytes at offset {d.offset} ({d.reason})"
                   for name, d in log.damage]
         return LogSummary(header.world, header.db_hash.hex(), header.tick_hz, len(log.files),
-                          log.size, min(times, default=0.0), max(times, default=0.0),
+                          log.size, log.start, log.end, log.ended,
                           dict(sorted(counts.items())), avatars, damage)
 
     # --------------------------------------------------------------- state
 
     def mirror_at(self, t: float) -> Mirror:
         """A Mirror holding the world as of server time ``t`` (every step at or before)."""
-        mirror = Mirror()
-        for step in self.steps[: int(np.searchsorted(self._step_times, t, side="right"))]:
-            self._apply(mirror, step)
+        mirror = self._new_mirror()
+        steps = self.steps
+        for step in steps[: int(np.searchsorted(self._step_times, t, side="right"))]:
+            _apply(mirror, step)
         return mirror
 
-    @staticmethod
-    def _apply(mirror: Mirror, step: Step) -> None:
-        mirror.apply_specs(step.specs, step.time)
-        for avatar in step.left:
-            mirror.remove(avatar)
+    def _new_mirror(self) -> Mirror:
+        # As the live client builds it: the motion kinds decide which changes fade.
+        a = self.animator
+        return Mirror() if a is None else Mirror(a.kinds, a.blend_time)
 
     def _require_animator(self) -> Animator:
         if self.animator is None:
@@ -316,105 +382,171 @@ class Replay:
 
     # -------------------------------------------------------------- export
 
+    def frame_chunks(self, fps: float = 30.0,
+                     progress: Progress | None = None) -> Iterator[FrameChunk]:
+        """Every avatar at frame times ``start + k / fps``, streamed in bounded chunks.
+
+        Frames run from the first world state to the first frame at or after the log's
+        end (End record or last tick), so every state change is shown.  An avatar that
+        had a spec but was gone again before the next frame gets one frame, at the time
+        its spec was published.  Chunks come in time order, each at most ~``_CHUNK_ROWS``
+        rows, batched over frames and avatars (one synthesis call per chunk) and across
+        world states.  ``progress(frames done, frames total)`` after each chunk.
+        """
+        fps = _check_fps(fps)
+        animator = self._require_animator()
+        steps = _iter_steps(self.log.iter_records())
+        step = next(steps, None)
+        if step is None:
+            return
+        start = step.time
+        total = math.ceil((max(self.log.end, start) - start) * fps) + 1
+        mirror = self._new_mirror()
+        framed = np.zeros(1 << 16, dtype=bool)  # avatar ids are u16 on the wire
+        lonely: dict[int, tuple[float, Columns]] = {}
+        batch: list[tuple[Columns, NDArray[np.float64]]] = []
+        rows, k = 0, 0
+        for nxt in chain(steps, (None,)):  # a loop over world states, not frames
+            _apply(mirror, step)
+            k_end = total if nxt is None else _frames_before(nxt.time, start, fps, k, total)
+            cols = mirror.columns()
+            if len(cols) and k_end > k:
+                framed[cols.ids] = True
+                per = max(1, _CHUNK_ROWS // len(cols))
+                for lo in range(k, k_end, per):  # a long quiet state: many bounded pieces
+                    part = start + np.arange(lo, min(lo + per, k_end)) / fps
+                    batch.append((_shifted(cols, np.repeat(part, len(cols)),
+                                           np.tile(np.arange(len(cols)), part.size)),
+                                  np.repeat(part, len(cols))))
+                    rows += part.size * len(cols)
+                    if rows >= _CHUNK_ROWS:
+                        yield _synthesize(animator, batch)
+                        batch, rows = [], 0
+                        if progress is not None:
+                            progress(lo + part.size, total)
+            elif len(cols):
+                for spec in step.specs:  # visible now, but maybe gone before any frame
+                    if not framed[spec.avatar] and spec.avatar not in lonely:
+                        lonely[spec.avatar] = (step.time, cols)
+            k = k_end
+            if nxt is None:
+                break
+            step = nxt
+        for avatar, (t, cols) in lonely.items():
+            if not framed[avatar]:
+                row = int(np.searchsorted(cols.ids, avatar))
+                batch.append((_shifted(cols, np.array([t]), np.array([row])), np.array([t])))
+        if batch:
+            yield _synthesize(animator, batch)
+        if progress is not None:
+            progress(total, total)
+
     def frames(self, fps: float = 30.0) -> dict[int, tuple[NDArray[np.float64],
                                                             NDArray[np.float32],
                                                             NDArray[np.float32]]]:
-        """Every avatar at frame times ``start + k / fps`` over the log, where it is visible.
+        """Every avatar's frames all in memory (short logs; :meth:`export` streams).
 
-        Returns avatar id -> (times (F,) server seconds, positions (F, S, 3) float32 metres,
-        orientations (F, S, 4) float32 xyzw, world space).  Batched: one synthesis call per
-        world state (chunked), the frames of a state shifted into its rows.
+        Returns avatar id -> (times (F,) server seconds, positions (F, S, 3) float32
+        metres, orientations (F, S, 4) float32 xyzw, world space), as :meth:`frame_chunks`.
         """
-        return self._frames(fps, None)
-
-    def _frames(self, fps: float, progress: Progress | None) -> dict[
-            int, tuple[NDArray[np.float64], NDArray[np.float32], NDArray[np.float32]]]:
-        if not (np.isfinite(fps) and fps > 0):
-            raise ValueError(f"Expected `fps` > 0, got {fps}")
-        animator = self._require_animator()
-        if not self.steps:
-            return {}
-        start = self.steps[0].time
-        end = max(_times(r) for r in self.log.records)
-        times = start + np.arange(int(np.floor((end - start) * fps)) + 1) / fps
-        bounds = np.searchsorted(times, np.append(self._step_times, np.inf), side="left")
-        mirror = Mirror()
-        jobs: list[tuple[Columns, NDArray[np.float64]]] = []
-        for i, step in enumerate(self.steps):  # loop over world states, not frames
-            self._apply(mirror, step)
-            frame_t = times[bounds[i]:bounds[i + 1]]
-            cols = mirror.columns()
-            if len(cols) and frame_t.size:
-                per = max(1, _CHUNK_ROWS // len(cols))
-                jobs.extend((cols, frame_t[k:k + per]) for k in range(0, frame_t.size, per))
-        out_ids, out_t, out_p, out_q = [], [], [], []
-        for done, (cols, frame_t) in enumerate(jobs):
-            rows = _shifted(cols, frame_t)
-            poses = animator.poses(rows, 0.0)
-            out_ids.append(rows.ids)
-            out_t.append(np.repeat(frame_t, len(cols)))
-            out_p.append(poses.positions)
-            out_q.append(poses.orientations)
-            if progress is not None:
-                progress(done + 1, len(jobs))
-        if not out_ids:
-            return {}
-        ids, t = np.concatenate(out_ids), np.concatenate(out_t)
-        pos, ori = np.concatenate(out_p), np.concatenate(out_q)
-        order = np.lexsort((t, ids))
-        ids, t, pos, ori = ids[order], t[order], pos[order], ori[order]
-        cuts = np.flatnonzero(np.diff(ids)) + 1
-        return {int(g[0]): (tt, pp, qq) for g, tt, pp, qq in zip(
-            np.split(ids, cuts), np.split(t, cuts), np.split(pos, cuts), np.split(ori, cuts))}
+        parts: dict[int, list[tuple[NDArray[Any], NDArray[Any], NDArray[Any]]]] = {}
+        for chunk in self.frame_chunks(fps):
+            for avatar, sl in groups(chunk.ids):
+                parts.setdefault(avatar, []).append(
+                    (chunk.times[sl], chunk.positions[sl], chunk.orientations[sl]))
+        return {a: (np.concatenate([p[0] for p in ps]), np.concatenate([p[1] for p in ps]),
+                    np.concatenate([p[2] for p in ps])) for a, ps in sorted(parts.items())}
 
     def export(self, directory: str | os.PathLike[str], fps: float = 30.0,
                fmt: Literal["bvh", "npz"] = "npz", progress: Progress | None = None) -> list[Path]:
-        """Write one file per avatar into ``directory``: ``avatar-NNNNN.bvh`` (through
-        ``motion_db.raw.from_pose`` + ``motion_db.bvh.write``) or ``avatar-NNNNN.npz``
-        (``times`` (F,) server seconds, ``positions`` (F, S, 3), ``orientations`` (F, S, 4),
-        world space).  ``progress(done, total)`` is called per synthesis batch."""
+        """Write one file per avatar that ever had a spec into ``directory``, streaming.
+
+        ``avatar-NNNNN.bvh`` (through ``motion_db.raw.from_pose``, Euler angles unwrapped
+        across chunks as over the whole clip) or ``avatar-NNNNN.npz`` (``times`` (F,)
+        server seconds, ``positions`` (F, S, 3) float32 metres, ``orientations`` (F, S, 4)
+        float32 xyzw, world space, ``avatar``, ``fps``).  Memory stays bounded: chunks are
+        spooled per avatar (at most ``SPOOL_BYTES`` in memory) into temporary files in
+        ``directory``, and each output is assembled from its spool at the end.
+        ``progress(frames done, frames total)`` per synthesis chunk.  0 < fps <= MAX_FPS.
+        """
         if fmt not in ("bvh", "npz"):
             raise ValueError(f"Expected `fmt` 'bvh' or 'npz', got {fmt!r}")
+        fps = _check_fps(fps)
+        self._require_animator()
         out = Path(directory)
         out.mkdir(parents=True, exist_ok=True)
-        frames = self._frames(fps, progress)
-        written: list[Path] = []
-        for avatar, (t, pos, ori) in frames.items():  # one file per avatar
-            path = out / f"avatar-{avatar:05d}.{fmt}"
-            if fmt == "npz":
-                np.savez(path, times=t, positions=pos, orientations=ori,
-                         avatar=np.int64(avatar), fps=np.float64(fps))
-            else:
-                path.write_text(self._bvh(pos, ori, fps), encoding="utf-8")
-            written.append(path)
-        return written
-
-    def _bvh(self, pos: NDArray[np.float32], ori: NDArray[np.float32], fps: float) -> str:
-        from motion_db import bvh, raw
-        from motion_db.cli import skeleton_template
-        from synthesis.pose import Pose
-
-        assert self.database is not None
-        skeleton = self.database.skeleton
-        clip = raw.from_pose(skeleton, Pose(pos, ori), skeleton_template(skeleton),
-                             frame_time=1.0 / fps)
-        return bvh.write(clip)
+        with tempfile.TemporaryDirectory(dir=out, prefix=".export-") as tmp:
+            writer: Writer = (NpzWriter(Path(tmp), fps) if fmt == "npz"
+                              else BvhWriter(Path(tmp), fps, self.database))
+            spool = Spool(writer)
+            for chunk in self.frame_chunks(fps, progress):
+                spool.add(chunk)
+            spool.flush()
+            return [writer.finish(avatar, out / f"avatar-{avatar:05d}.{fmt}")
+                    for avatar in sorted(writer.frames)]
 
 
-def _shifted(cols: Columns, frame_t: NDArray[np.float64]) -> Columns:
-    """``cols`` repeated once per frame, times shifted so that evaluating at server time 0
-    gives each row its frame's time: ``at - t0 == t - t0`` exactly (IEEE subtraction is
-    sign-symmetric), so rows match what ``Animator.poses(cols, t)`` computes."""
-    n, f = len(cols), frame_t.size
-    shift = np.repeat(frame_t, n)  # frame-major rows: frame k, avatar j at k * n + j
+def _check_fps(fps: float) -> float:
+    if not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
+        raise ValueError(f"Expected `fps` in (0, {MAX_FPS:g}] frames per second, got {fps}")
+    return float(fps)
 
-    def rep(a: NDArray[_T]) -> NDArray[_T]:
-        out: NDArray[_T] = np.tile(a, (f,) + (1,) * (a.ndim - 1))
-        return out
 
-    return replace(
-        cols, ids=rep(cols.ids), motion=rep(cols.motion), params=rep(cols.params),
-        t0=rep(cols.t0) - shift, place=rep(cols.place), since=rep(cols.since) - shift,
-        has_prev=rep(cols.has_prev), prev_motion=rep(cols.prev_motion),
-        prev_params=rep(cols.prev_params), prev_t0=rep(cols.prev_t0) - shift,
-        prev_place=rep(cols.prev_place), texts=cols.texts * f)
+def _apply(mirror: Mirror, step: Step) -> None:
+    mirror.apply_specs(step.specs, step.time)
+    for avatar in step.left:
+        mirror.remove(avatar)
+
+
+def _frames_before(t: float, start: float, fps: float, k: int, total: int) -> int:
+    """The first frame index >= ``k`` whose time ``start + i / fps`` is >= ``t``."""
+    i = min(total, max(k, math.ceil((t - start) * fps)))
+    # The ceil estimate may be one off by rounding: settle it on the exact frame times.
+    while i > k and start + (i - 1) / fps >= t:
+        i -= 1
+    while i < total and start + i / fps < t:
+        i += 1
+    return i
+
+
+def _synthesize(animator: Animator,
+                batch: list[tuple[Columns, NDArray[np.float64]]]) -> FrameChunk:
+    """One synthesis call over the rows of ``batch``, rows sorted by (avatar, time)."""
+    cols = _concat([c for c, _ in batch]) if len(batch) > 1 else batch[0][0]
+    t = np.concatenate([tt for _, tt in batch])
+    poses = animator.poses(cols, 0.0)
+    order = np.lexsort((t, cols.ids))
+    return FrameChunk(cols.ids[order], t[order], poses.positions[order],
+                      poses.orientations[order])
+
+
+def _is_time(name: str) -> bool:
+    # The Columns holding absolute server times; the fade chain's are relative to `since`.
+    return name in ("t0", "since", "prev_t0")
+
+
+def _shifted(cols: Columns, shift: NDArray[np.float64], rows: NDArray[np.int64]) -> Columns:
+    """Rows ``rows`` of ``cols``, times shifted by ``shift`` (both (R,)) so that evaluating
+    at server time 0 gives each row its frame's time: ``at - t0 == t - t0`` exactly (IEEE
+    subtraction is sign-symmetric), so rows match what ``Animator.poses(cols, t)`` does."""
+    update: dict[str, Any] = {}
+    picks = rows.tolist()
+    for f in fields(cols):
+        a = getattr(cols, f.name)
+        if isinstance(a, tuple):  # texts and the like, one item per row
+            update[f.name] = tuple(a[i] for i in picks)
+        else:
+            a = a[rows]
+            update[f.name] = (a - shift.reshape((-1,) + (1,) * (a.ndim - 1))
+                              if _is_time(f.name) else a)
+    return replace(cols, **update)
+
+
+def _concat(parts: Sequence[Columns]) -> Columns:
+    update: dict[str, Any] = {}
+    for f in fields(parts[0]):
+        if isinstance(getattr(parts[0], f.name), tuple):
+            update[f.name] = tuple(chain.from_iterable(getattr(p, f.name) for p in parts))
+        else:
+            update[f.name] = np.concatenate([getattr(p, f.name) for p in parts])
+    return replace(parts[0], **update)

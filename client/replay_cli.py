@@ -19,6 +19,7 @@ import argparse
 import asyncio
 import contextlib
 import json
+import math
 import sys
 import time
 import warnings
@@ -27,7 +28,8 @@ from dataclasses import dataclass, field
 
 import websockets
 from websockets.asyncio.client import ClientConnection
-from websockets.exceptions import ConnectionClosed
+from websockets.exceptions import ConnectionClosed, InvalidURI, WebSocketException
+from websockets.uri import parse_uri
 
 import motion_db
 from protocol import (
@@ -41,17 +43,24 @@ from protocol import (
     State,
     WelcomeReceived,
 )
-from protocol.logfile import Header, JoinRecord, LeaveRecord, LogFormatError, SpecRecord
+from protocol.logfile import JoinRecord, LeaveRecord, LogFormatError, SpecRecord
 
 from .cache import DatabaseCache
 from .clock import ClockSync
 from .mirror import Mirror
-from .replay import Log, LogDamaged, Replay, find_database, read_log
+from .replay import MAX_FPS, Log, LogDamaged, Replay, find_database, read_log
 
-__all__ = ["RedriveResult", "build_parser", "main", "redrive"]
+__all__ = ["MAX_SPEED", "RedriveError", "RedriveResult", "build_parser", "main", "redrive"]
 
 _TIMEOUT = 10.0
 _PINGS = 5
+#: Highest ``--speed`` accepted (the server's tick collapses anything faster anyway).
+MAX_SPEED = 1000.0
+
+
+class RedriveError(ConnectionError):
+    """A re-drive that could not go on: a connection refused or rejected by the server
+    (``server_full``, another database, ...), or a server that never answered."""
 
 
 @dataclass
@@ -77,6 +86,7 @@ class _Link:
         self.ws, self.session, self.clock = ws, session, clock
         self.result, self.db_hash, self.mirror = result, db_hash, mirror
         self.live = asyncio.Event()
+        self.errors: list[str] = []  # this connection's Errors (also in result.errors)
         self.avatar = -1
         self.pongs = 0
         self.reader: asyncio.Task[None] | None = None
@@ -84,18 +94,28 @@ class _Link:
     @classmethod
     async def open(cls, url: str, cached: set[bytes], clock: ClockSync, result: RedriveResult,
                    db_hash: bytes, mirror: Mirror | None = None) -> _Link:
-        ws = await websockets.connect(url, compression=None, max_size=MAX_FRAME,
-                                      open_timeout=_TIMEOUT)
+        try:
+            ws = await websockets.connect(url, compression=None, max_size=MAX_FRAME,
+                                          open_timeout=_TIMEOUT)
+        except TimeoutError:
+            raise RedriveError(f"{url}: no WebSocket handshake within {_TIMEOUT:g} s") from None
+        except (WebSocketException, OSError) as exc:  # refused, an HTTP server, ...
+            raise RedriveError(f"{url}: {exc}") from None
         link = cls(ws, ClientSession(cached=cached, name="replay"), clock, result, db_hash,
                    mirror)
         link.session.start()
-        await link.flush()
+        with contextlib.suppress(ConnectionClosed):  # refused at once: the reader says why
+            await link.flush()
         link.reader = asyncio.create_task(link._read())
-        async with asyncio.timeout(_TIMEOUT):
-            await link.live.wait()
-        if link.avatar < 0:
+        try:
+            async with asyncio.timeout(_TIMEOUT):
+                await link.live.wait()
+        except TimeoutError:
             await link.close()
-            raise ConnectionError("; ".join(result.errors) or f"{url}: no Welcome")
+            raise RedriveError(f"{url}: not live within {_TIMEOUT:g} s") from None
+        if link.avatar < 0 or link.session.state is not State.LIVE:
+            await link.close()
+            raise RedriveError(f"{url}: " + ("; ".join(link.errors) or "closed before LIVE"))
         return link
 
     async def flush(self) -> None:
@@ -103,6 +123,13 @@ class _Link:
             await self.ws.send(data)
 
     async def _read(self) -> None:
+        try:
+            await self._read_until_closed()
+        finally:
+            self.live.set()  # closed (e.g. server_full) before LIVE: open() gives up now
+        await self.ws.close()
+
+    async def _read_until_closed(self) -> None:
         with contextlib.suppress(ConnectionClosed, ProtocolError):
             async for message in self.ws:
                 if isinstance(message, str):
@@ -110,16 +137,16 @@ class _Link:
                 self.session.receive_data(message)
                 for event in self.session.events_received():
                     if isinstance(event, WelcomeReceived) and not self._welcome(event):
-                        self.live.set()  # open() sees no avatar and gives up
-                        await self.ws.close()
-                        return
+                        return  # open() sees no avatar and gives up
                     elif isinstance(event, PongReceived):
                         p = event.pong
                         self.clock.add(p.client_time, p.server_receive, p.server_send,
                                        self.clock.clock())
                         self.pongs += 1
                     elif isinstance(event, ErrorReceived):
-                        self.result.errors.append(f"{event.error.code}: {event.error.message}")
+                        said = f"{event.error.code}: {event.error.message}"
+                        self.errors.append(said)
+                        self.result.errors.append(said)
                     elif self.mirror is not None:
                         self.mirror.apply_event(event, self.clock.server_time())
                         for spec in getattr(getattr(event, "batch", None), "specs", ()):
@@ -128,15 +155,15 @@ class _Link:
                 await self.flush()
                 if self.session.state is State.LIVE:
                     self.live.set()
-        await self.ws.close()
 
     def _welcome(self, event: WelcomeReceived) -> bool:
         """Take our avatar id; False if the server serves another database."""
         w = event.welcome
         if w.db_hash != self.db_hash:
-            self.result.errors.append("database: the server serves sha256 "
-                                      f"{w.db_hash.hex()[:16]}..., the log needs "
-                                      f"{self.db_hash.hex()[:16]}...")
+            said = (f"database: the server serves sha256 {w.db_hash.hex()[:16]}..., the log "
+                    f"needs {self.db_hash.hex()[:16]}...")
+            self.errors.append(said)
+            self.result.errors.append(said)
             return False
         self.avatar = w.avatar
         if not self.clock.synchronized:
@@ -169,10 +196,9 @@ class _Plan:
 
 
 def _plans(log: Log) -> tuple[float, float, dict[int, _Plan]]:
-    times = [r.server_time if isinstance(r, Header) else r.time for r in log.records]
-    start, end = min(times, default=0.0), max(times, default=0.0)
+    start, end = log.start, log.end
     plans: dict[int, _Plan] = {}
-    for r in log.records:
+    for r in log.iter_records():
         if isinstance(r, JoinRecord):
             plans[r.avatar] = _Plan(r.time, end)
         elif isinstance(r, SpecRecord):
@@ -240,11 +266,14 @@ async def redrive(log: Log, url: str, *, speed: float = 1.0, loop: bool = False,
                   cache_dir: str | None = None) -> RedriveResult:
     """Re-drive the server at ``url`` with ``log`` (see the module docstring).
 
-    Returns after one pass (``loop=False``) or runs until cancelled.  Raises
-    ConnectionError if the server serves another database.
+    Returns after one pass (``loop=False``) or runs until cancelled.  ``url``: ``ws://`` or
+    ``wss://`` (else ValueError); ``speed``: in (0, MAX_SPEED].  Raises
+    :class:`RedriveError` (a ConnectionError) if a connection fails or the server rejects
+    one (``server_full``, another database): the other simulated clients stop too.
     """
-    if not speed > 0:
-        raise ValueError(f"Expected `speed` > 0, got {speed}")
+    _check_url(url)
+    if not (math.isfinite(speed) and 0 < speed <= MAX_SPEED):
+        raise ValueError(f"Expected `speed` in (0, {MAX_SPEED:g}], got {speed}")
     db_hash = log.header.db_hash
     cached = set(DatabaseCache(cache_dir).hashes(limit=16))
     result = RedriveResult()
@@ -256,15 +285,34 @@ async def redrive(log: Log, url: str, *, speed: float = 1.0, loop: bool = False,
         start, _, plans = _plans(log)
         while True:
             when = _Clockwork(clock, start, speed)
-            async with asyncio.TaskGroup() as group:
-                for logged, plan in plans.items():
-                    group.create_task(_drive(url, cached, plan, logged, when, result, db_hash))
+            try:
+                async with asyncio.TaskGroup() as group:
+                    for logged, plan in plans.items():
+                        group.create_task(_drive(url, cached, plan, logged, when, result,
+                                                 db_hash))
+            except ExceptionGroup as group_error:
+                # One failing client cancels the others; report the first failure itself.
+                raise _first(group_error) from None
             result.loops += 1
             await asyncio.sleep(0.2)  # let the last ticks reach the observer
             if not loop:
                 return result
     finally:
         await observer.close()
+
+
+def _first(group: ExceptionGroup[Exception]) -> Exception:
+    exc: Exception = group
+    while isinstance(exc, ExceptionGroup):
+        exc = exc.exceptions[0]
+    return exc
+
+
+def _check_url(url: str) -> None:
+    try:
+        parse_uri(url)
+    except InvalidURI:
+        raise ValueError(f"Expected a ws://HOST:PORT or wss:// URL, got {url!r}") from None
 
 
 # ------------------------------------------------------------------------- CLI
@@ -302,6 +350,10 @@ def _bar(done: int, total: int) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``avatar-replay``; returns the exit status."""
     args = build_parser().parse_args(argv)
+    problem = _check_args(args)
+    if problem:
+        print(f"avatar-replay: error: {problem}", file=sys.stderr)
+        return 2
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", LogDamaged)
@@ -333,10 +385,27 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(path)
     except KeyboardInterrupt:
         return 130
-    except (OSError, ValueError, LogFormatError, motion_db.MotionDbError) as exc:
+    except RedriveError as exc:  # the server refused us or went away: not a usage error
         print(f"avatar-replay: error: {exc}", file=sys.stderr)
+        return 1
+    except (OSError, ValueError, LogFormatError, motion_db.MotionDbError) as exc:
+        print(f"avatar-replay: error: {exc or type(exc).__name__}", file=sys.stderr)
         return 2
     return 0
+
+
+def _check_args(args: argparse.Namespace) -> str | None:
+    """Why the arguments cannot work, before any file is read (None if they can)."""
+    if args.to is not None:
+        try:
+            _check_url(args.to)
+        except ValueError as exc:
+            return f"--to: {exc}"
+    if not (math.isfinite(args.speed) and 0 < args.speed <= MAX_SPEED):
+        return f"--speed: expected 0 < X <= {MAX_SPEED:g}, got {args.speed:g}"
+    if not (math.isfinite(args.fps) and 0 < args.fps <= MAX_FPS):
+        return f"--fps: expected 0 < FPS <= {MAX_FPS:g}, got {args.fps:g}"
+    return None
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ objects (no NaN), known ``type`` tags, no unknown keys, bounded numbers and stri
                a ray from the camera; Python intersects it with the vertical
                plane in front of our avatar
 ``target``     ``point`` [x, y, z] metres, world space                          target
-``text``       ``text`` (str) for text-driven motions                           set_motion
+``text``       ``text`` (str, <= MAX_TEXT UTF-8 bytes) for text-driven motions  set_motion
 ``pedal``      ``rate`` rad/s: drive the periodic ``angle`` param over time     pedal
 =============  ===============================================================  =========
 """
@@ -25,19 +25,32 @@ import json
 import math
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+
+from protocol import MAX_TEXT_BYTES
 
 __all__ = ["MAX_MESSAGE", "MAX_TEXT", "MotionMsg", "PageMessage", "ParamsMsg", "PedalMsg",
            "PickMsg", "TargetMsg", "TextMsg", "ViewerInputError", "parse_message"]
 
 #: Largest page message accepted, bytes of UTF-8 JSON.
 MAX_MESSAGE = 4096
-#: Longest text accepted from the page, characters (the wire limit applies on top).
-MAX_TEXT = 200
+#: Longest text accepted from the page, UTF-8 bytes: the wire's limit (a motion's own
+#: ``text_max`` from the catalogue, checked by the World, may be lower).
+MAX_TEXT = MAX_TEXT_BYTES
 # Positions further than this from the origin are nonsense from a page, not a world.
 _FAR = 1.0e4
 
 Finite = Annotated[float, Field(allow_inf_nan=False, ge=-_FAR, le=_FAR)]
+
+
+def _fits(text: str) -> str:
+    size = len(text.encode("utf-8"))
+    if size > MAX_TEXT:
+        raise ValueError(f"expected at most {MAX_TEXT} UTF-8 bytes of text, got {size}")
+    return text
+
+
+Text = Annotated[str, Field(max_length=MAX_TEXT), AfterValidator(_fits)]
 Vec3 = tuple[Finite, Finite, Finite]
 
 
@@ -56,7 +69,7 @@ class MotionMsg(_Msg):
     motion: Annotated[str, Field(min_length=1, max_length=64)] | Annotated[
         int, Field(ge=0, le=255)]
     params: Annotated[list[Finite], Field(max_length=16)] | None = None
-    text: Annotated[str, Field(max_length=MAX_TEXT)] | None = None
+    text: Text | None = None
 
 
 class ParamsMsg(_Msg):
@@ -85,7 +98,7 @@ class TextMsg(_Msg):
     """Text to write (text-driven motions such as the chalkboard)."""
 
     type: Literal["text"]
-    text: Annotated[str, Field(max_length=MAX_TEXT)]
+    text: Text
 
 
 class PedalMsg(_Msg):

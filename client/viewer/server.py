@@ -19,10 +19,10 @@ import asyncio
 import contextlib
 import json
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Iterable
 from http import HTTPStatus
 from importlib import resources
-from typing import Any
+from typing import Any, Protocol, TypeVar
 
 import websockets
 from websockets.asyncio.server import Server, ServerConnection, broadcast
@@ -34,7 +34,13 @@ from ..app import World
 from .bridge import ViewerBridge
 from .inputs import MAX_MESSAGE, ViewerInputError, parse_message
 
-__all__ = ["STATIC_FILES", "ViewerServer", "page_bytes", "serve_viewer"]
+__all__ = ["MAX_PAGE_BUFFER", "STATIC_FILES", "ViewerServer", "page_bytes", "pages_with_room",
+           "serve_viewer"]
+
+#: A page whose connection holds more than this many unsent bytes gets no new frame:
+#: ``broadcast`` has no backpressure, and pose frames are replaceable (the next one
+#: carries every avatar again), so a slow tab skips frames instead of queueing them.
+MAX_PAGE_BUFFER = 1 << 20
 
 #: URL path -> (file in client/viewer/static, content type)
 STATIC_FILES: dict[str, tuple[str, str]] = {
@@ -43,11 +49,27 @@ STATIC_FILES: dict[str, tuple[str, str]] = {
     "/viewer.js": ("viewer.js", "text/javascript; charset=utf-8"),
 }
 _STATUS_PERIOD = 1.0
+_P = TypeVar("_P", bound="_Page")
 
 
 def page_bytes(name: str) -> bytes:
     """The bytes of a static page file (``index.html``, ``viewer.js``)."""
     return resources.files("client.viewer").joinpath("static", name).read_bytes()
+
+
+class _Transport(Protocol):
+    def get_write_buffer_size(self) -> int: ...
+
+
+class _Page(Protocol):
+    @property
+    def transport(self) -> _Transport: ...
+
+
+def pages_with_room(pages: Iterable[_P], limit: int = MAX_PAGE_BUFFER) -> list[_P]:
+    """The ``pages`` (connections with a ``transport``) whose write buffer holds at most
+    ``limit`` bytes; a loop over page connections (a handful), never over avatars."""
+    return [p for p in pages if p.transport.get_write_buffer_size() <= limit]
 
 
 def _response(status: HTTPStatus, body: bytes, content_type: str) -> Response:
@@ -73,6 +95,7 @@ class ViewerServer:
         self.own_loop = own_loop
         self.pages: set[ServerConnection] = set()
         self.bytes_sent = 0
+        self.frames_skipped = 0  # page-frames not sent to a page with a full buffer
         self._server: Server | None = None
         self._tasks: list[asyncio.Task[None]] = []
         self._files = {path: (page_bytes(name), ctype)
@@ -162,9 +185,12 @@ class ViewerServer:
         if not self.pages:
             return
         data = self.bridge.frame(poses)
-        # broadcast() skips pages whose buffers are full: a slow tab drops frames.
-        broadcast(self.pages, data)
-        self.bytes_sent += len(data) * len(self.pages)
+        # broadcast() only appends to each connection's buffer; skip the pages that
+        # have not drained the frames before (a slow or hidden tab), so memory stays bounded.
+        ready = pages_with_room(self.pages)
+        self.frames_skipped += len(self.pages) - len(ready)
+        broadcast(ready, data)
+        self.bytes_sent += len(data) * len(ready)
 
     async def _frames(self) -> None:
         period = 1.0 / self.bridge.fps
@@ -183,7 +209,7 @@ class ViewerServer:
         while True:
             await asyncio.sleep(_STATUS_PERIOD)
             if self.pages:
-                broadcast(self.pages, self.bridge.status())
+                broadcast(pages_with_room(self.pages), self.bridge.status())
 
 
 @contextlib.asynccontextmanager

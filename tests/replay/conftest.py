@@ -67,12 +67,16 @@ async def record_world(root: Path) -> Recording:
                     await settle(lambda w: len(w.specs) == 2)
                     a.set_params([-4.0])
                     await settle(lambda w: w.specs.get(a.avatar_id, None) is not None
-                                 and w.specs[a.avatar_id].params == a.own_spec.params)
+                                 and w.specs[a.avatar_id].params == a.own_spec.params)  # type: ignore[union-attr]
                     # A motion switch: the observer is sampled inside the cross-fade.
                     a.set_motion("hand", [0.1, 1.2, 0.4])
                     await settle(lambda w: w.specs[a.avatar_id].motion == 0)
                     a.set_placement(1.5, -0.5, 0.7)
                     await settle(lambda w: w.specs[a.avatar_id].placement.x == 1.5)
+                    # A restart of the same segmented motion: a fade the replay must
+                    # reproduce from the motion kinds, as the live mirror does.
+                    b.set_motion("reach", [-0.2, 1.3])
+                    await settle(lambda w: w.specs[b.avatar_id].params[0] < -0.1)
                 final = obs.specs
                 await settle(lambda w: len(w.specs) == 1)  # b has left
     finally:

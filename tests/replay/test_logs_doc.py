@@ -18,6 +18,7 @@ from protocol._examples import hexdump
 from protocol.logfile import (
     FORMAT_VERSION,
     TYPE_NAMES,
+    EndRecord,
     Header,
     Record,
     SpecRecord,
@@ -34,6 +35,7 @@ EXAMPLES: dict[str, Record] = {
     "spec": SpecRecord(12.5, Spec(avatar=3, motion=2, params=(1.5,), t0=12.25,
                                   placement=Placement(x=1.0, z=-2.0, heading=0.0), text="")),
     "tick": TickRecord(12.55, 1),
+    "end": EndRecord(60.0),
 }
 
 

@@ -100,6 +100,6 @@ async def test_sigkilled_server_leaves_a_readable_log(tmp_path: Path) -> None:
     assert proc.returncode == -signal.SIGKILL
     log = read_log(tmp_path / "log")
     assert log.damage == []
-    assert sum(isinstance(r, TickRecord) for r in log.records) == 2
+    assert sum(isinstance(r, TickRecord) and r.published > 0 for r in log.records) == 2
     replay = Replay(log)
     assert replay.mirror_at(replay.steps[-1].time).specs == seen

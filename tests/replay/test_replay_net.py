@@ -28,7 +28,7 @@ def replay(recording: Recording) -> Replay:
 
 def test_offline_poses_equal_what_the_live_client_synthesized(
         recording: Recording, replay: Replay) -> None:
-    assert len(recording.samples) == 15
+    assert len(recording.samples) == 18
     for sample in recording.samples:
         offline = replay.poses(sample.at)
         np.testing.assert_array_equal(offline.ids, sample.ids)
@@ -50,10 +50,10 @@ def test_inspect_lists_avatars_counts_and_hash(recording: Recording, replay: Rep
     summary = replay.summary()
     assert summary.db_hash == motion_db.archive.content_hash(tiny_database_bytes()).hex()
     assert summary.counts["header"] == 1 and summary.counts["join"] == 3
-    assert summary.counts["leave"] == 3 and summary.counts["spec"] == 5
+    assert summary.counts["leave"] == 3 and summary.counts["spec"] == 6
     assert summary.damage == []
     drivers = {a: i for a, i in summary.avatars.items() if i["specs"]}
-    assert sorted(i["specs"] for i in drivers.values()) == [1, 4]
+    assert sorted(i["specs"] for i in drivers.values()) == [2, 4]
     assert 1.5 < summary.duration < 6.0
     assert replay_main([str(recording.log_dir), "--inspect", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)

@@ -88,7 +88,8 @@ async def open_page(url: str, width: int = 1000, height: int = 640,
     if binary is None:
         raise FileNotFoundError("chromium is not installed")
     profile = tempfile.mkdtemp(prefix="marionet-chromium-")
-    proc = subprocess.Popen(
+    # Popen returns at once (the browser runs beside us); there is nothing to await.
+    proc = subprocess.Popen(  # noqa: ASYNC220
         [binary, "--headless", "--no-sandbox", "--disable-gpu",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
          "--no-first-run", "--disable-dev-shm-usage", f"--user-data-dir={profile}",

@@ -14,7 +14,7 @@ from tests.worlds import tiny_database
 pytest.importorskip("matplotlib", reason="matplotlib is not installed (extra `render`)")
 Image = pytest.importorskip("PIL.Image", reason="Pillow is not installed")
 
-from motion_db.render import render  # noqa: E402
+from motion_db.render import render
 
 
 def test_png_strip(tmp_path: Path) -> None:

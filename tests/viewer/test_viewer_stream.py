@@ -84,7 +84,7 @@ def test_valid_page_messages() -> None:
     ('{"type": "params", "params": [1], "extra": 1}', "Extra inputs"),
     ('{"type": "pick", "origin": [0, 1], "direction": [0, 0, 1]}', "origin"),
     ('{"type": "pick", "origin": [0, 1, 2], "direction": [0, 0, 0]}', "non-zero"),
-    ('{"type": "text", "text": "' + "a" * 300 + '"}', "at most 200"),
+    ('{"type": "text", "text": "' + "a" * 300 + '"}', "at most 64"),
     ('{"type": "pedal", "rate": 1000}', "less than or equal"),
     ('{"type": "motion", "motion": 999}', "Invalid 'motion' message"),
 ])

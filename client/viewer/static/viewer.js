@@ -247,6 +247,7 @@ function buildSliders(m) {
   });
   const textKind = m.kind === "text";
   $("textbox").classList.toggle("hidden", !textKind);
+  if (textKind) $("text").maxLength = m.text_max;   // characters >= bytes: checked again below
   $("pedalbox").classList.toggle("hidden", !m.params.some((a) => a.periodic));
   builtFor = m.index;
 }
@@ -271,13 +272,27 @@ function queueParams() {                       // at most one params message per
   state.pending = m.params.map((a, i) => Number($(`p${i}`).value));
 }
 
+// The text a motion takes, or null: at most its catalogue `text_max` UTF-8 bytes.
+function textFor(m) {
+  if (!m || !m.text_max) return null;
+  const text = $("text").value, size = new TextEncoder().encode(text).length;
+  if (size > m.text_max) {
+    $("error").textContent = `text: ${size} UTF-8 bytes; ${m.name} takes at most ${m.text_max}`;
+    return undefined;
+  }
+  return text;
+}
 $("motion").onchange = () => {
   const m = state.setup.catalogue[Number($("motion").value)];
-  send({ type: "motion", motion: m.index, params: null,
-         text: m.kind === "text" ? $("text").value : null });
+  const text = textFor(m);
+  if (text !== undefined) send({ type: "motion", motion: m.index, params: null, text });
 };
-$("write").onclick = () => send({ type: "text", text: $("text").value });
-$("text").onkeydown = (e) => { if (e.key === "Enter") send({ type: "text", text: $("text").value }); };
+function writeText() {
+  const text = textFor(entry());
+  if (typeof text === "string") send({ type: "text", text });
+}
+$("write").onclick = writeText;
+$("text").onkeydown = (e) => { if (e.key === "Enter") writeText(); };
 $("pedal").oninput = () => {
   const v = Number($("pedal").value);
   $("pedalv").textContent = `${v.toFixed(1)} rad/s`;
