@@ -261,12 +261,16 @@ class Animator:
                             tuple(c.chain_texts[rows, j]))
                         lp, lq = level.positions, level.orientations
                     below = need[rows, k + 1] if k < levels else np.zeros(rows.size, bool)
-                    u = np.broadcast_to(w[rows, k, None], (rows.size, self.segments)
-                                        ).astype(np.float32)
-                    shown_p[rows] = np.where(below[:, None, None],
-                                             lerp(shown_p[rows], lp, u), lp)
-                    shown_q[rows] = np.where(below[:, None, None],
-                                             slerp(shown_q[rows], lq, u), lq)
+                    # Rows with a level below fade this one in over it; the others show
+                    # it as it is (their shown rows are unset: never blend with them).
+                    new_p, new_q = lp.copy(), lq.copy()
+                    if below.any():
+                        fade = rows[below]
+                        u = np.broadcast_to(w[fade, k, None], (fade.size, self.segments)
+                                            ).astype(np.float32)
+                        new_p[below] = lerp(shown_p[fade], lp[below], u)
+                        new_q[below] = slerp(shown_q[fade], lq[below], u)
+                    shown_p[rows], shown_q[rows] = new_p, new_q
                 pos, ori = shown_p, shown_q
         return AvatarPoses(c.ids.copy(), np.ascontiguousarray(pos, dtype=np.float32),
                            np.ascontiguousarray(ori, dtype=np.float32))
