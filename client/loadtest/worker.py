@@ -223,9 +223,17 @@ async def run_worker(cfg: WorkerConfig, conn: Connection) -> None:
     conn.send(final)
 
 
+# Scheduling niceness of load-generator processes (0 = normal, 19 = lowest).
+_WORKER_NICE = 10
+
+
 def worker_main(cfg: WorkerConfig, conn: Connection) -> None:
     """Process entry point (``multiprocessing``): run the worker, then exit."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # The load generator shares the machine with the server it measures: yield the CPU
+    # to it, so a starved server is not mistaken for a slow one.
+    with contextlib.suppress(OSError):
+        os.nice(_WORKER_NICE)
     try:
         asyncio.run(run_worker(cfg, conn))
     except BaseException as exc:  # the parent must hear about a crash, not wait
