@@ -98,7 +98,7 @@ class Hub:
                 self._publish(pack_tick(now, records[lo:lo + TICK_SPECS]))
                 sent += 1
             self._last_sent = now
-        self.stats.tick(time.perf_counter() - began, skipped)
+        self.stats.tick(time.perf_counter() - began, skipped, sent)
         return sent
 
     async def run(self) -> None:

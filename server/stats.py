@@ -25,6 +25,8 @@ class Stats:
     bytes_out: int = 0
     ticks: int = 0
     ticks_skipped: int = 0
+    # Ticks that had nothing to send (no spec changed; no heartbeat due).
+    ticks_empty: int = 0
     rejected: int = 0
     tick_time_sum: float = 0.0
     tick_time_max: float = 0.0
@@ -44,9 +46,11 @@ class Stats:
         self.bytes_out += wire_bytes
         self.total_bytes_out += wire_bytes
 
-    def tick(self, seconds: float, skipped: int) -> None:
-        """One tick took ``seconds`` of CPU; ``skipped`` ticks were missed before it."""
+    def tick(self, seconds: float, skipped: int, frames: int = 1) -> None:
+        """One tick took ``seconds`` of CPU and sent ``frames`` frames (0: nothing had
+        changed); ``skipped`` ticks were missed before it."""
         self.ticks += 1
+        self.ticks_empty += frames == 0
         self.total_ticks += 1
         self.ticks_skipped += skipped
         self.total_ticks_skipped += skipped
@@ -62,10 +66,11 @@ class Stats:
             f"in={self.messages_in / span:.1f} msg/s {self.bytes_in / span:.0f} B/s "
             f"out={self.bytes_out / span:.0f} B/s "
             f"tick={mean_ms:.3f}/{1000.0 * self.tick_time_max:.3f} ms (mean/max) "
-            f"ticks={self.ticks} skipped={self.ticks_skipped} rejected={self.rejected}"
+            f"ticks={self.ticks} skipped={self.ticks_skipped} empty={self.ticks_empty} "
+            f"rejected={self.rejected}"
         )
         self.started = now
         self.messages_in = self.bytes_in = self.bytes_out = 0
-        self.ticks = self.ticks_skipped = self.rejected = 0
+        self.ticks = self.ticks_skipped = self.ticks_empty = self.rejected = 0
         self.tick_time_sum = self.tick_time_max = 0.0
         return line

@@ -189,6 +189,9 @@ def format_table(r: Mapping[str, Any]) -> str:
          f"{_f(r.get('server_cpu_percent'))}, {_f(r.get('server_rss_mb'))}"),
         ("server tick ms mean / max (its status)",
          f"{_f(r.get('server_tick_mean_ms'), '.2f')} / {_f(r.get('server_tick_max_ms'), '.2f')}"),
+        ("server ticks: run / empty (nothing sent) / skipped",
+         (f"{_f(r.get('server_ticks'), '.0f')} / {_f(r.get('server_ticks_empty'), '.0f')} / "
+          f"{_f(r.get('server_ticks_skipped'), '.0f')}")),
         ("database bytes: first connect / warm cache",
          f"{_f(r.get('db_bytes_first_connect'), '.0f')} / {_f(r.get('db_bytes_reconnect'), '.0f')}"),
         ("synth clients: frame ms mean / max (avatars)",

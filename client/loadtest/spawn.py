@@ -24,7 +24,8 @@ __all__ = ["ProcSample", "SpawnedServer", "parse_status", "proc_sample"]
 
 _ROOT = Path(__file__).resolve().parents[2]  # the directory holding the packages
 _STATUS = re.compile(r"tick=(?P<mean>[\d.]+)/(?P<max>[\d.]+) ms .*ticks=(?P<ticks>\d+) "
-                     r"skipped=(?P<skipped>\d+) rejected=(?P<rejected>\d+)")
+                     r"skipped=(?P<skipped>\d+) (?:empty=(?P<empty>\d+) )?"
+                     r"rejected=(?P<rejected>\d+)")
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,12 +60,14 @@ def proc_sample(pid: int) -> ProcSample | None:
 
 def parse_status(line: str) -> dict[str, float] | None:
     """Tick figures of one server status line (``server.stats``), or None if not one:
-    ``tick_mean_ms``, ``tick_max_ms``, ``ticks``, ``skipped``, ``rejected``."""
+    ``tick_mean_ms``, ``tick_max_ms``, ``ticks``, ``skipped``, ``empty`` (ticks with nothing
+    to send), ``rejected``."""
     m = _STATUS.search(line)
     if m is None:
         return None
     return {"tick_mean_ms": float(m["mean"]), "tick_max_ms": float(m["max"]),
             "ticks": float(m["ticks"]), "skipped": float(m["skipped"]),
+            "empty": float(m["empty"] or 0),
             "rejected": float(m["rejected"])}
 
 
