@@ -276,16 +276,16 @@ def _drive(args: argparse.Namespace, stop: _Stop, server: SpawnedServer | None, 
         sys.stderr.write("\n")
     if server is not None:
         extra["server_status"] = server.status[status0:]
-        window = [s for s in server.status[status0:]]
-        if window:
-            extra["server_tick_mean_ms"] = sum(s["tick_mean_ms"] for s in window) / len(window)
-            extra["server_tick_max_ms"] = max(s["tick_max_ms"] for s in window)
-            extra["server_ticks"] = sum(s["ticks"] for s in window)
-            extra["server_ticks_skipped"] = sum(s["skipped"] for s in window)
+        status: list[dict[str, float]] = server.status[status0:]
+        if status:
+            extra["server_tick_mean_ms"] = sum(s["tick_mean_ms"] for s in status) / len(status)
+            extra["server_tick_max_ms"] = max(s["tick_max_ms"] for s in status)
+            extra["server_ticks"] = sum(s["ticks"] for s in status)
+            extra["server_ticks_skipped"] = sum(s["skipped"] for s in status)
             # Empty ticks send nothing: fewer frames per client than the tick rate then
             # means the senders' changes came in bursts, not that frames were lost.
-            extra["server_ticks_empty"] = sum(s["empty"] for s in window)
-            extra["server_rejected"] = sum(s["rejected"] for s in window)
+            extra["server_ticks_empty"] = sum(s["empty"] for s in status)
+            extra["server_rejected"] = sum(s["rejected"] for s in status)
     if cpu0 is not None and cpu1 is not None:
         extra["server_cpu_percent"] = 100.0 * (cpu1.cpu_s - cpu0.cpu_s) / max(
             cpu1.at - cpu0.at, 1e-9)

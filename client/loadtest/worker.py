@@ -165,7 +165,7 @@ async def run_worker(cfg: WorkerConfig, conn: Connection) -> None:
         now = time.monotonic()
         board.settle(now)
         if now - last_report >= cfg.report_s:
-            msgs, bytes_in, bytes_out = counters()
+            msgs, bytes_in, _ = counters()
             errors = sum(len(d.client.errors) for d in drivers) + len(connect_errors)
             conn.send({"type": "progress", "pid": os.getpid(), "connected": len(drivers),
                        "live": sum(d.client.state == "live" for d in drivers),
@@ -187,24 +187,24 @@ async def run_worker(cfg: WorkerConfig, conn: Connection) -> None:
     span = max(t_end - t_start, 1e-9) if t_start else 0.0
     window = [(d, base.get(id(d))) for d in drivers]
     in_window = [(d, b) for d, b in window if b is not None]
-    ticks = [(d.client.ticks - b[0]) for d, b in in_window]
-    bytes_in = [(d.client.bytes_in - b[1]) for d, b in in_window]
-    bytes_out = [(d.client.bytes_out - b[2]) for d, b in in_window]
+    tick_counts = [(d.client.ticks - b[0]) for d, b in in_window]
+    bytes_in_counts = [(d.client.bytes_in - b[1]) for d, b in in_window]
+    bytes_out_counts = [(d.client.bytes_out - b[2]) for d, b in in_window]
     changes = sum(d.changes - changes0.get(id(d), d.changes) for d in drivers)
-    errors = [e for d in drivers for e in d.client.errors] + connect_errors
+    error_lines = [e for d in drivers for e in d.client.errors] + connect_errors
     disconnects = sum(d.client.state == "closed" and not d.client.closing for d in drivers)
     final = {
         "type": "final", "pid": os.getpid(), "span_s": span,
         "clients": len(cfg.kinds), "connected": len(drivers),
         "measured_clients": len(in_window),
         "active": sum(d.behaviour.active for d in drivers),
-        "ticks_per_client": ticks, "bytes_in_per_client": bytes_in,
-        "bytes_out_per_client": bytes_out, "changes": changes,
+        "ticks_per_client": tick_counts, "bytes_in_per_client": bytes_in_counts,
+        "bytes_out_per_client": bytes_out_counts, "changes": changes,
         "latency": board.latency.to_list(), "latency_max": board.latency.max_ms,
         "matched": board.matched, "superseded": board.superseded,
         "tick_interval": _stats(board.tick_intervals),
         "server_interval": _stats(board.server_intervals),
-        "errors": errors[:50], "error_count": len(errors), "disconnects": disconnects,
+        "errors": error_lines[:50], "error_count": len(error_lines), "disconnects": disconnects,
         "cpu_s": cpu_end - cpu_start if t_start else 0.0,
         "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "synth": [{"frames": r.frames, "skipped": r.skipped, "avatars": r.avatars,
