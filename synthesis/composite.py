@@ -31,6 +31,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .batch import check_batch
 from .constraints import enforce_limb_lengths
 from .frame import FrameMode, FrameSampler
 from .grid import Axis, Grid
@@ -245,27 +246,11 @@ class PathSampler:
 
     def _check(self, path_index: ArrayLike, params: ArrayLike, texts: Sequence[str],
                time: ArrayLike) -> tuple[NDArray[np.intp], F64, tuple[str, ...], F64]:
-        pi = np.asarray(path_index)
-        if pi.ndim != 1:
-            raise ValueError(f"Expected `path_index` to have shape (N,), got {pi.shape}")
-        if pi.size and pi.dtype.kind not in "iu":
-            raise TypeError(f"Expected `path_index` to be integers, got dtype {pi.dtype}")
-        pi = pi.astype(np.intp)
-        n = pi.shape[0]
-        if np.any((pi < 0) | (pi >= len(self.paths))):
-            raise ValueError(f"Expected `path_index` values in [0, {len(self.paths)})")
-        prm = np.asarray(params, dtype=np.float64)
-        if prm.ndim != 2 or prm.shape[0] != n or prm.shape[1] < self.params:
-            raise ValueError(f"Expected `params` to have shape ({n}, P) with P >= "
-                             f"{self.params}, got {prm.shape}")
+        pi, prm, tm = check_batch(path_index, params, time, name="path_index",
+                                  count=len(self.paths), min_params=self.params)
         txt = tuple(texts)
-        if len(txt) != n:
-            raise ValueError(f"Expected {n} texts, got {len(txt)}")
-        tm = np.asarray(time, dtype=np.float64)
-        if tm.shape != (n,):
-            raise ValueError(f"Expected `time` to have shape ({n},), got {tm.shape}")
-        if not (np.all(np.isfinite(prm)) and np.all(np.isfinite(tm))):
-            raise ValueError("Expected `params` and `time` to be finite")
+        if len(txt) != pi.shape[0]:
+            raise ValueError(f"Expected {pi.shape[0]} texts, got {len(txt)}")
         return pi, prm, txt, tm
 
     # ------------------------------------------------------------------ paths

@@ -44,6 +44,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .batch import check_batch
 from .blend import (
     base_corner,
     corner_weights,
@@ -205,26 +206,8 @@ class FrameSampler:
                mode: str) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]:
         if mode not in ("fast", "exact"):
             raise ValueError(f"Expected `mode` to be 'fast' or 'exact', got {mode!r}")
-        mi = np.asarray(motion)
-        if mi.ndim != 1:
-            raise ValueError(f"Expected `motion` to have shape (N,), got {mi.shape}")
-        if mi.size and mi.dtype.kind not in "iu":
-            raise TypeError(f"Expected `motion` to be integers, got dtype {mi.dtype}")
-        mi = mi.astype(np.intp)
-        n = mi.shape[0]
-        if np.any((mi < 0) | (mi >= len(self.motions))):
-            raise ValueError(f"Expected `motion` indices in [0, {len(self.motions)})")
-        prm = np.asarray(params, dtype=np.float64)
-        if prm.ndim != 2 or prm.shape[0] != n or prm.shape[1] < self.params:
-            raise ValueError(
-                f"Expected `params` to have shape ({n}, P) with P >= {self.params}, "
-                f"got {prm.shape}")
-        tm = np.asarray(time, dtype=np.float64)
-        if tm.shape != (n,):
-            raise ValueError(f"Expected `time` to have shape ({n},), got {tm.shape}")
-        if not (np.all(np.isfinite(prm)) and np.all(np.isfinite(tm))):
-            raise ValueError("Expected `params` and `time` to be finite")
-        return mi, prm, tm
+        return check_batch(motion, params, time, name="motion", count=len(self.motions),
+                           min_params=self.params)
 
 
 def _timing(c: _Compiled, w64: NDArray[np.float64], cell: NDArray[np.intp],

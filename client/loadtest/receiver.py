@@ -180,9 +180,7 @@ class LeanClient(asyncio.Protocol):
             self.state = "closed"
             if self._transport is not None:
                 self._transport.close()
-        elif op == OP_PONG:
-            pass
-        else:
+        elif op != OP_PONG:  # a pong answers nothing we sent: ignore it
             self._fail("text frame from the server")
 
     def _control(self, payload: bytes) -> None:
